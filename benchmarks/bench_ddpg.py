@@ -7,9 +7,13 @@ Measures in one run, per thread count:
   way to write Algorithm 1) on the same actor/critic shapes,
 * Vinci's update (``DDPGAgent.update``: flat buffers, fused Adam, hand-written backward),
 
-and reports ms per update and FLOP rates as fractions of the peak. Two FLOP counts are
-given: the *textbook* count of a plain update (what both implementations accomplish, so
-``textbook / time`` compares them on the same work) and what Vinci's update *performs*.
+and reports ms per update and FLOP rates as fractions of the peak. Vinci's update is also
+split into its two parts, timed alone in the same run: the gradients (``compute_gradients``,
+all the matmuls) and the memory-bound parameter pass (both fused Adam steps and both soft
+target updates, which stream every weight, gradient and Adam moment through memory once).
+Two FLOP counts are given: the *textbook* count of a plain update (what both
+implementations accomplish, so ``textbook / time`` compares them on the same work) and what
+Vinci's update *performs*.
 The timings alternate between the implementations so that load from other processes hits
 both alike; medians are reported.
 
@@ -97,12 +101,26 @@ def measure(threads: int, reps: int) -> dict[str, float]:
     for _ in range(3):
         vinci.update(buf.sample())
         plain.update(buf.sample())
-    tv, tp, peaks = [], [], []
+    tv, tp, tg, to, peaks = [], [], [], [], []
+
+    def param_pass() -> None:
+        with torch.no_grad():
+            vinci.critic_opt.step()
+            vinci.actor_opt.step()
+            vinci.actor_target_flat.lerp_(vinci.actor_flat, cfg.tau)
+            vinci.critic_target_flat.lerp_(vinci.critic_flat, cfg.tau)
+
     for _ in range(reps):
         batch = buf.sample()
         t = time.perf_counter()
         vinci.update(batch)
         tv.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        vinci.compute_gradients(batch)
+        tg.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        param_pass()
+        to.append(time.perf_counter() - t)
         t = time.perf_counter()
         plain.update(batch)
         tp.append(time.perf_counter() - t)
@@ -111,7 +129,13 @@ def measure(threads: int, reps: int) -> dict[str, float]:
     peak = max(peaks)
     flops = matmul_flops_per_update(OBS_DIM, cfg)
     v, p = statistics.median(tv), statistics.median(tp)
+    g, o = statistics.median(tg), statistics.median(to)
+    n_params = vinci.actor_flat.numel() + vinci.critic_flat.numel()
     return {
+        "grad_ms": g * 1e3, "param_pass_ms": o * 1e3, "params": n_params,
+        "grad_frac_peak_performed": flops.performed / g / peak,
+        # Adam reads p, g, m, v and writes p, m, v; the lerp reads θ, θ' and writes θ'
+        "param_pass_gbps": n_params * 4 * (7 + 3) / o / 1e9,
         "threads": threads, "peak_gflops": peak / 1e9,
         "vinci_ms": v * 1e3, "plain_ms": p * 1e3, "speedup": p / v,
         "textbook_gflop": flops.textbook / 1e9, "performed_gflop": flops.performed / 1e9,
@@ -139,6 +163,10 @@ def main() -> None:
               f"{r['vinci_frac_peak_textbook']:.0%} of peak on the textbook "
               f"{r['textbook_gflop']:.2f} GFLOP, {r['vinci_frac_peak_performed']:.0%} on the "
               f"{r['performed_gflop']:.2f} GFLOP it performs)")
+        print(f"  parts alone: gradients {r['grad_ms']:.1f} ms "
+              f"({r['grad_frac_peak_performed']:.0%} of peak on what they perform) + "
+              f"Adam and soft updates {r['param_pass_ms']:.1f} ms over {r['params']:,} "
+              f"parameters ({r['param_pass_gbps']:.1f} GB/s)")
 
 
 if __name__ == "__main__":

@@ -5,11 +5,17 @@ Both train on ``vinci/Sketch-v0`` with the same reward, episode budget, seed, ba
 on one torch thread each. Network sizes are matched in parameters: Vinci's actor and critic
 are Sketch-RNN decoder steps (z → LSTM-512 state, LSTM-512 cell, head; about 1.5 M
 parameters each), SB3's are MLPs with two hidden layers of 1024 (about 1.2 M each). SB3 has
-one learning rate for both networks; it gets its default 1e-3. Reported: wall time, the
-first episode whose final reward reaches 0.9, the last episode's final reward, and the
-greedy (noise-free) episode after training.
+one learning rate for both networks; it gets its default 1e-3. SB3's OU noise follows
+Vinci's σ schedule (linear from ``noise_sigma`` to ``noise_final_sigma``, set at each episode
+start by a callback), and both see the same environment options (``--config`` applies to
+both). Reported: wall time, the first episode whose final reward reaches 0.9, the last
+episode's final reward, and the greedy (noise-free) episode after training.
 
-    nice -n 5 python benchmarks/sb3_compare.py [--reward black-pixels] [--episodes 100]
+    nice -n 5 python benchmarks/sb3_compare.py [--reward black-pixels] [--episodes 100] \
+        [--config FILE.toml] [--parallel]
+
+``--parallel`` runs the two in separate processes at the same time (one core each), so the
+machine's load falls on both alike; without it they run one after the other.
 """
 
 from __future__ import annotations
@@ -22,7 +28,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vinci_cli.trainer import ENV_ID, TrainConfig, merge_config, train
+from vinci_cli.ddpg import noise_sigma_at, noise_sigmas
+from vinci_cli.trainer import (
+    ENV_ID,
+    TrainConfig,
+    load_toml_config,
+    merge_config,
+    train,
+)
 
 
 def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: TrainConfig) -> dict:
@@ -34,18 +47,21 @@ def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: Train
     import vinci_cli  # noqa: F401
 
     d = cfg.ddpg
+    torch.set_num_threads(1)
     env = gymnasium.make(ENV_ID, reward=reward, max_strokes=cfg.max_strokes,
-                         max_offset=cfg.max_offset, **env_options)
+                         max_offset=cfg.max_offset, **{**cfg.env_options, **env_options})
     finals: list[float] = []
+    noise = OrnsteinUhlenbeckActionNoise(np.zeros(5), noise_sigmas(d),
+                                         theta=d.noise_theta, dt=1.0)
 
     class Finals(BaseCallback):
         def _on_step(self) -> bool:
             if self.locals["dones"][0]:
                 finals.append(float(self.locals["rewards"][0]))
+                # the same σ schedule as Vinci's trainer, for the next episode
+                noise._sigma = noise_sigmas(d, noise_sigma_at(d, len(finals), episodes))
             return True
 
-    noise = OrnsteinUhlenbeckActionNoise(np.zeros(5), np.full(5, d.noise_sigma),
-                                         theta=d.noise_theta, dt=1.0)
     model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=d.buffer_size,
                  learning_starts=d.learning_starts, batch_size=d.batch_size, tau=d.tau,
                  gamma=d.gamma, train_freq=d.train_freq, gradient_steps=d.gradient_steps,
@@ -67,10 +83,11 @@ def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: Train
             "eval_reward": float(r), "actor_params": n_params}
 
 
-def run_vinci(reward: str, episodes: int, seed: int, env_options: dict, runs: Path) -> dict:
-    cfg = merge_config(TrainConfig(), {"reward": reward, "episodes": episodes, "seed": seed,
-                                       "threads": 1, "device": "cpu",
-                                       "env_options": env_options}, {})
+def run_vinci(reward: str, episodes: int, seed: int, env_options: dict, runs: Path,
+              base: TrainConfig) -> dict:
+    cfg = merge_config(base, {"reward": reward, "episodes": episodes, "seed": seed,
+                              "threads": 1, "device": "cpu",
+                              "env_options": {**base.env_options, **env_options}}, {})
     run_dir = runs / f"vinci-{reward}-seed{seed}-{int(time.time())}"
     t0 = time.perf_counter()
     s = train(cfg, run_dir)
@@ -90,12 +107,27 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model", default=None, help="encoder model of the env (default model)")
     ap.add_argument("--runs", type=Path, default=Path("runs/sb3-compare"))
+    ap.add_argument("--config", type=Path, default=None,
+                    help="TOML of TrainConfig/DDPGConfig fields for both (as vinci train)")
+    ap.add_argument("--parallel", action="store_true", help="run both at the same time")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    base = load_toml_config(args.config) if args.config else TrainConfig()
     env_options = {"model": args.model} if args.model else {}
-    vinci = run_vinci(args.reward, args.episodes, args.seed, env_options, args.runs)
+    v_args = (args.reward, args.episodes, args.seed, env_options, args.runs, base)
+    s_args = (args.reward, args.episodes, args.seed, env_options, base)
+    if args.parallel:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(2) as pool:
+            v_job = pool.apply_async(run_vinci, v_args)
+            s_job = pool.apply_async(run_sb3, s_args)
+            vinci, sb3 = v_job.get(), s_job.get()
+    else:
+        vinci = run_vinci(*v_args)
+        print(json.dumps(vinci), flush=True)
+        sb3 = run_sb3(*s_args)
     print(json.dumps(vinci), flush=True)
-    sb3 = run_sb3(args.reward, args.episodes, args.seed, env_options, TrainConfig())
     print(json.dumps(sb3), flush=True)
     print("| impl | wall s | episodes to 0.9 | last final reward | greedy eval | actor params |")
     print("| --- | --- | --- | --- | --- | --- |")

@@ -99,9 +99,12 @@ def test_actor_step_ascends_q_and_leaves_critic_alone() -> None:
     assert q_after > q_before
 
 
-@pytest.mark.parametrize(("z_size", "offset_l2"), [(7, 0.0), (0, 0.0), (7, 0.3)])
-def test_hand_written_gradients_match_autograd(z_size: int, offset_l2: float) -> None:
-    cfg = DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, offset_l2=offset_l2)
+@pytest.mark.parametrize(("z_size", "offset_l2", "free"),
+                         [(7, 0.0, 0.0), (0, 0.0, 0.0), (7, 0.3, 0.0), (7, 0.3, 0.02)])
+def test_hand_written_gradients_match_autograd(z_size: int, offset_l2: float,
+                                               free: float) -> None:
+    cfg = DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, offset_l2=offset_l2,
+                     offset_l2_free=free)
     obs_dim = z_size + 5
     agent = DDPGAgent(obs_dim, cfg, seed=2)
     buf = ReplayBuffer(100, obs_dim, 5, np.random.default_rng(0), cfg.batch_size)
@@ -119,6 +122,9 @@ def test_hand_written_gradients_match_autograd(z_size: int, offset_l2: float) ->
     assert torch.allclose(agent.critic_grad, gc, atol=1e-6, rtol=1e-4)
     assert torch.allclose(agent.actor_grad, ga, atol=1e-6, rtol=1e-4)
     assert float(ga.abs().sum()) > 0 and float(gc.abs().sum()) > 0
+    if free:  # the margin must matter here: some pre-tanh offsets inside, some beyond it
+        u = agent.actor.preact(batch.obs).abs()
+        assert bool((u < free).any()) and bool((u > free).any())
 
 
 def test_actions_are_in_range_and_pen_values_are_probabilities() -> None:

@@ -88,6 +88,24 @@ def test_action_mapping_and_pen_semantics(model):
     np.testing.assert_allclose(env.sketch.strokes[:, :2], [[5, -10], [2, 2], [5, -10]])
 
 
+def test_snap_rounds_offsets_so_flat_strokes_stay_on_one_row():
+    env = make(None, encoder="none", max_offset=10.0, snap=True, reward="black-pixels")
+    env.reset(seed=0)
+    np.testing.assert_allclose(env.action_to_stroke([0.26, -0.04, 1, 0, 0]), [3, 0, 1, 0, 0])
+    np.testing.assert_allclose(env.action_to_stroke([-0.26, 0.049, 1, 0, 0]), [-3, 0, 1, 0, 0])
+    flat = np.array([1.0, 0.045, 1, 0, 0], np.float32)  # 10 px right, 0.45 px down each
+    reward = None
+    for _ in range(30):
+        _, reward, _, _, _ = env.step(flat)
+    assert env.sketch.bbox.height == 1  # one row: the residues were rounded away
+    assert reward == 1.0
+    loose = make(None, encoder="none", max_offset=10.0, reward="black-pixels")
+    loose.reset(seed=0)
+    for _ in range(30):
+        _, loose_reward, _, _, _ = loose.step(flat)
+    assert loose.sketch.bbox.height > 5 and loose_reward < 0.5  # 13.5 px of drift
+
+
 def test_reset_seed_makes_episodes_repeat(model):
     rng = np.random.default_rng(7)
     actions = rng.uniform(-1, 1, (40, 5)).astype(np.float32)

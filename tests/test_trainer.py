@@ -202,7 +202,8 @@ def test_toml_config_and_precedence(tmp_path: Path) -> None:
 
 
 def test_noise_decays_to_the_final_sigma() -> None:
-    from vinci_cli.trainer import _noise_sigma
+    from vinci_cli.ddpg import noise_sigma_at as _noise_sigma
+    from vinci_cli.ddpg import noise_sigmas
 
     cfg = DDPGConfig(noise_sigma=0.2, noise_final_sigma=0.0)
     assert _noise_sigma(cfg, 0, 11) == pytest.approx(0.2)
@@ -210,6 +211,14 @@ def test_noise_decays_to_the_final_sigma() -> None:
     assert _noise_sigma(cfg, 10, 11) == pytest.approx(0.0)
     assert _noise_sigma(DDPGConfig(noise_final_sigma=None), 10, 11) == 0.2
     assert math.isfinite(_noise_sigma(cfg, 0, 1))
+    # offsets keep their own σ in proportion: the paper's 0.2 px is 0.016 action units
+    paper = DDPGConfig(noise_sigma=0.2, noise_offset_sigma=0.016, noise_final_sigma=0.02)
+    np.testing.assert_allclose(noise_sigmas(paper), [0.016, 0.016, 0.2, 0.2, 0.2])
+    np.testing.assert_allclose(noise_sigmas(paper, _noise_sigma(paper, 10, 11)),
+                               [0.0016, 0.0016, 0.02, 0.02, 0.02])
+    np.testing.assert_allclose(noise_sigmas(cfg), [0.2] * 5)
+    still = DDPGConfig(noise_sigma=0.0, noise_offset_sigma=0.1)
+    np.testing.assert_allclose(noise_sigmas(still), [0.1, 0.1, 0, 0, 0])
 
 
 def test_actor_init_from_a_model_dir(tmp_path: Path) -> None:

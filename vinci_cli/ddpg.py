@@ -62,6 +62,10 @@ class DDPGConfig:
     """Exploration noise: ``ou`` (Ornstein–Uhlenbeck, the paper's) or ``gaussian``."""
     noise_sigma: float = 0.2
     """Noise scale σ in action units ([-1, 1])."""
+    noise_offset_sigma: float | None = None
+    """σ of the two offset dimensions in action units (None: ``noise_sigma``, as for the pen
+    values); it decays in proportion to ``noise_sigma``. The paper's σ = 0.2 read in pixels,
+    the unit of its stroke offsets, is 0.2 / max_offset = 0.016."""
     noise_theta: float = 0.15
     """OU mean reversion θ."""
     noise_mu: float = 0.0
@@ -84,6 +88,10 @@ class DDPGConfig:
     offset_l2: float = 1.0
     """Weight λ of ``λ·mean‖k·μ‖²`` on the actor's pre-tanh offsets in the actor loss: keeps
     the offsets out of tanh saturation, where DDPG's gradient vanishes (docs/ddpg.md)."""
+    offset_l2_free: float = 0.0
+    """Pre-tanh offset magnitude that ``offset_l2`` leaves alone: the penalty is
+    ``λ·mean‖max(|u| − free, 0)‖²``. 0 is a plain L2 pull towards zero offsets; e.g. 2.0
+    (tanh 0.96) only guards against saturation and lets the critic alone set the offsets."""
     grad_clip: float | None = None
     """Max gradient norm per network (None: no clipping, as in Lillicrap et al.); a guard
     for high learning rates such as the paper's."""
@@ -107,8 +115,12 @@ class DDPGConfig:
             raise InputError(f"--tau: must be in (0, 1], got {self.tau}")
         if self.noise not in ("ou", "gaussian"):
             raise InputError(f"--noise: unknown noise {self.noise!r} (use ou or gaussian)")
+        if self.offset_l2_free < 0:
+            raise InputError(f"--offset-l2-free: must be >= 0, got {self.offset_l2_free}")
         if self.noise_sigma < 0:
             raise InputError(f"--noise-sigma: must be >= 0, got {self.noise_sigma}")
+        if self.noise_offset_sigma is not None and self.noise_offset_sigma < 0:
+            raise InputError(f"--noise-offset-sigma: must be >= 0, got {self.noise_offset_sigma}")
         if self.noise_final_sigma is not None and self.noise_final_sigma < 0:
             raise InputError(f"--noise-final-sigma: must be >= 0, got {self.noise_final_sigma}")
         if self.learning_starts < 0:
@@ -282,7 +294,7 @@ class ReplayBuffer:
 class OUNoise:
     """Ornstein–Uhlenbeck process ``x ← x + θ(μ − x) + σ·N(0, 1)`` (dt = 1; Lillicrap et al. §7)."""
 
-    def __init__(self, size: int, rng: np.random.Generator, sigma: float = 0.2,
+    def __init__(self, size: int, rng: np.random.Generator, sigma: float | np.ndarray = 0.2,
                  theta: float = 0.15, mu: float = 0.0) -> None:
         self.size, self.rng, self.sigma, self.theta, self.mu = size, rng, sigma, theta, mu
         self.state = np.full(size, mu, np.float64)
@@ -299,7 +311,8 @@ class OUNoise:
 class GaussianNoise:
     """Independent ``N(0, σ²)`` noise per step."""
 
-    def __init__(self, size: int, rng: np.random.Generator, sigma: float = 0.2) -> None:
+    def __init__(self, size: int, rng: np.random.Generator,
+                 sigma: float | np.ndarray = 0.2) -> None:
         self.size, self.rng, self.sigma = size, rng, sigma
 
     def reset(self) -> None:
@@ -309,10 +322,31 @@ class GaussianNoise:
         return (self.sigma * self.rng.standard_normal(self.size)).astype(np.float32)
 
 
+def noise_sigma_at(config: DDPGConfig, episode: int, episodes: int) -> float:
+    """The pen values' σ for 0-based ``episode`` of ``episodes``: linear from ``noise_sigma``
+    at the first to ``noise_final_sigma`` at the last (constant when that is None)."""
+    if config.noise_final_sigma is None or episodes <= 1:
+        return config.noise_sigma
+    frac = min(1.0, episode / (episodes - 1))
+    return config.noise_sigma + (config.noise_final_sigma - config.noise_sigma) * frac
+
+
+def noise_sigmas(config: DDPGConfig, sigma: float | None = None) -> np.ndarray:
+    """Per-dimension σ ``(dx, dy, p1, p2, p3)`` when the pen values' σ is ``sigma``
+    (default ``noise_sigma``); the offsets' σ keeps its ratio to it."""
+    sigma = config.noise_sigma if sigma is None else sigma
+    off = sigma
+    if config.noise_offset_sigma is not None:
+        off = (config.noise_offset_sigma * sigma / config.noise_sigma if config.noise_sigma > 0
+               else config.noise_offset_sigma)
+    return np.array([off, off, sigma, sigma, sigma], np.float64)
+
+
 def make_noise(config: DDPGConfig, rng: np.random.Generator) -> OUNoise | GaussianNoise:
+    sigma = noise_sigmas(config)
     if config.noise == "ou":
-        return OUNoise(ACTION_DIM, rng, config.noise_sigma, config.noise_theta, config.noise_mu)
-    return GaussianNoise(ACTION_DIM, rng, config.noise_sigma)
+        return OUNoise(ACTION_DIM, rng, sigma, config.noise_theta, config.noise_mu)
+    return GaussianNoise(ACTION_DIM, rng, sigma)
 
 
 # ---------------------------------------------------------------- the agent
@@ -321,6 +355,11 @@ def make_noise(config: DDPGConfig, rng: np.random.Generator) -> OUNoise | Gaussi
 class UpdateResult(NamedTuple):
     actor_loss: float
     critic_loss: float
+
+
+def _excess(u: Tensor, free: float) -> Tensor:
+    """The part of the pre-tanh offsets ``u`` beyond ``±free`` (``u`` itself when free = 0)."""
+    return u if free <= 0.0 else u - u.clamp(-free, free)
 
 
 def soft_update(target: list[Tensor], online: list[Tensor], tau: float) -> None:
@@ -519,7 +558,8 @@ class DDPGAgent:
         q_data, q_pi = q[:b], q[b:]
         critic_loss = torch.mean((q_data - y) ** 2)
         lam = cfg.offset_l2
-        actor_loss = -q_pi.mean() + lam * (u * u).sum(1).mean()
+        ex = _excess(u, cfg.offset_l2_free)
+        actor_loss = -q_pi.mean() + lam * (ex * ex).sum(1).mean()
         # ∂/∂q: 2(q − y)/B for the critic loss, −1/B for the actor loss
         dq = torch.cat((2.0 * (q_data - y) / b, torch.full_like(q_pi, -1.0 / b)))
         dh1 = dq[:, None] * pc["w_out"][:, 0][None, :]
@@ -534,7 +574,7 @@ class DDPGAgent:
         # back through the actor's deterministic head
         d_out = torch.zeros(b, 3 + 3 * m, device=dev, dtype=obs.dtype)
         off = a_pi[:, :2]
-        d_mu = (da[:, :2] * (1.0 - off * off) + (2.0 * lam / b) * u) * self.actor.offset_scale
+        d_mu = (da[:, :2] * (1.0 - off * off) + (2.0 * lam / b) * ex) * self.actor.offset_scale
         d_out.scatter_(1, (3 + m + j).view(-1, 1), d_mu[:, :1])
         d_out.scatter_(1, (3 + 2 * m + j).view(-1, 1), d_mu[:, 1:])
         dp = 2.0 * da[:, 2:]
@@ -557,9 +597,9 @@ class DDPGAgent:
         try:
             critic_loss = torch.mean((self.critic(obs, act) - y) ** 2)
             gc = torch.autograd.grad(critic_loss, pc)
-            u = self.actor.preact(obs)
+            ex = _excess(self.actor.preact(obs), cfg.offset_l2_free)
             actor_loss = (-self.critic(obs, self.actor(obs)).mean()
-                          + cfg.offset_l2 * (u * u).sum(1).mean())
+                          + cfg.offset_l2 * (ex * ex).sum(1).mean())
             ga = torch.autograd.grad(actor_loss, pa)
         finally:
             for p in (*pa, *pc):

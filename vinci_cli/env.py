@@ -71,6 +71,10 @@ class SketchEnvConfig:
     paper's rule, p3 ends the episode (``terminated``) once ``min_strokes`` are drawn."""
     min_strokes: int = 0
     """With ``end_action="pen"``: p3 before this many agent strokes is taken as p2."""
+    snap: bool = False
+    """Round each action's offsets to whole pixels (Quick, Draw! strokes are integer pixel
+    offsets). The pen then sits on the pixel grid, so strokes with |dy| < 0.5 px stay on one
+    row however many there are, instead of drifting off it by their rounding residue."""
     observation: ObservationMode = "latent"
     """``"latent"``: encoder ``mu`` ⊕ previous stroke (float32). ``"raster"``: the canvas
     (ink bbox plus border) fitted into a ``raster_size`` square, uint8 ``(1, S, S)``, for
@@ -545,6 +549,8 @@ class SketchEnv(gym.Env):
         if pen != 2:  # an end row carries no offset
             row[0] = min(max(v0, -1.0), 1.0) * cfg.max_offset
             row[1] = min(max(v1, -1.0), 1.0) * cfg.max_offset
+            if cfg.snap:
+                row[0:2] = np.floor(row[0:2] + 0.5)  # half-up, as raster.to_pixel
         row[2 + pen] = 1.0
         return row
 

@@ -33,7 +33,15 @@ import numpy as np
 import torch
 
 from vinci_cli import fileio
-from vinci_cli.ddpg import ACTION_DIM, DDPGAgent, DDPGConfig, ReplayBuffer, make_noise
+from vinci_cli.ddpg import (
+    ACTION_DIM,
+    DDPGAgent,
+    DDPGConfig,
+    ReplayBuffer,
+    make_noise,
+    noise_sigma_at,
+    noise_sigmas,
+)
 from vinci_cli.errors import InputError, PluginError, VinciError
 
 METRICS_COLUMNS = ("episode", "steps", "final_reward", "mean_reward", "actor_loss",
@@ -261,12 +269,6 @@ def _episode_seed(seed: int, episode: int, stream: int) -> int:
                >> np.uint64(1))
 
 
-def _noise_sigma(cfg: DDPGConfig, episode: int, episodes: int) -> float:
-    if cfg.noise_final_sigma is None or episodes <= 1:
-        return cfg.noise_sigma
-    frac = min(1.0, episode / (episodes - 1))
-    return cfg.noise_sigma + (cfg.noise_final_sigma - cfg.noise_sigma) * frac
-
 
 # ---------------------------------------------------------------- run directory
 
@@ -474,7 +476,7 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
             while episode < config.episodes:
                 t_ep = time.perf_counter()
                 noise.reset()
-                noise.sigma = _noise_sigma(cfg, episode, config.episodes)
+                noise.sigma = noise_sigmas(cfg, noise_sigma_at(cfg, episode, config.episodes))
                 losses.clear()
                 res = run_episode(env, policy, _episode_seed(config.seed, episode, 4),
                                   config.episode_seed_strokes(episode), on_step=on_step)
