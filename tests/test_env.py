@@ -61,6 +61,18 @@ def test_passes_gymnasium_and_sb3_env_checkers_without_warnings(model, encoder, 
         sb3_check_env(env)
 
 
+def test_env_checkers_pass_with_snap_and_delta_rewards(model):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    for opts in ({"snap": True}, {"reward_mode": "delta"}):
+        env = make(model, max_strokes=30, **opts)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(env)
+            sb3_check_env(env)
+
+
 def test_make_with_a_reward_name_and_the_spaces(model):
     env = gym.make("vinci/Sketch-v0", model=model, reward="pixels")
     assert env.action_space == gym.spaces.Box(-1, 1, (5,), np.float32)
@@ -89,7 +101,8 @@ def test_action_mapping_and_pen_semantics(model):
 
 
 def test_snap_rounds_offsets_so_flat_strokes_stay_on_one_row():
-    env = make(None, encoder="none", max_offset=10.0, snap=True, reward="black-pixels")
+    env = make(None, encoder="none", max_offset=10.0, reward="black-pixels", reward_mode="score")
+    assert env.config.snap  # the default
     env.reset(seed=0)
     np.testing.assert_allclose(env.action_to_stroke([0.26, -0.04, 1, 0, 0]), [3, 0, 1, 0, 0])
     np.testing.assert_allclose(env.action_to_stroke([-0.26, 0.049, 1, 0, 0]), [-3, 0, 1, 0, 0])
@@ -99,11 +112,32 @@ def test_snap_rounds_offsets_so_flat_strokes_stay_on_one_row():
         _, reward, _, _, _ = env.step(flat)
     assert env.sketch.bbox.height == 1  # one row: the residues were rounded away
     assert reward == 1.0
-    loose = make(None, encoder="none", max_offset=10.0, reward="black-pixels")
+    loose = make(None, encoder="none", max_offset=10.0, reward="black-pixels", snap=False,
+                 reward_mode="score")
     loose.reset(seed=0)
     for _ in range(30):
         _, loose_reward, _, _, _ = loose.step(flat)
     assert loose.sketch.bbox.height > 5 and loose_reward < 0.5  # 13.5 px of drift
+
+
+def test_delta_rewards_telescope_to_the_final_score():
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (25, 5)).astype(np.float32)
+    scores, deltas = [], []
+    for mode, out in (("score", scores), ("delta", deltas)):
+        env = make(None, encoder="none", reward="black-pixels", reward_mode=mode)
+        assert env.config.reward_mode == "delta" or mode == "score"
+        env.reset(seed=0)
+        for a in actions:
+            _, r, _, _, info = env.step(a)
+            out.append((r, info["score"]))
+    assert [s for _, s in deltas] == [s for _, s in scores]  # same sketches, same scores
+    assert [r for r, _ in scores] == [s for _, s in scores]
+    # empty canvas scores -1: the returns telescope to final score - (-1)
+    assert sum(r for r, _ in deltas) == pytest.approx(scores[-1][1] + 1.0, abs=1e-9)
+    assert deltas[0][0] == pytest.approx(scores[0][1] + 1.0)
+    with pytest.raises(InputError, match="reward_mode"):
+        make(None, encoder="none", reward_mode="sum")
 
 
 def test_reset_seed_makes_episodes_repeat(model):
@@ -158,8 +192,9 @@ def test_seed_strokes_are_drawn_and_encoded(model):
     np.testing.assert_allclose(obs[:8], mu, atol=1e-6)
     np.testing.assert_allclose(obs[8:], [0, 30 / 8, 0, 1, 0])  # the last seed row
     # the reward scores the whole sketch (seed included); the agent's strokes add to it
-    _, reward, *_ = env.step(LIFT)
-    assert reward == pytest.approx((2 * 61 - 31 * 31) / (31 * 31))
+    _, reward, _, _, info = env.step(LIFT)
+    assert info["score"] == pytest.approx((2 * 61 - 31 * 31) / (31 * 31))
+    assert reward == 0.0  # a pen-up move: the score did not change from the seed's
     assert env.stroke3().shape == (4, 3)
     stream = make(model, encoder="streaming")
     obs_s, _ = stream.reset(seed=0, options={"seed_strokes": seed3})
@@ -189,7 +224,8 @@ def test_render_and_raster_observation(model):
     assert (obs == 0).any()
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.shape[:2] == (3 + 50, 4 + 50)  # ink bbox 4 x 3 plus the 50-px border
+    # ink bbox plus the 50-px border: LIFT's 2.5-px offsets snap to 3 px, a 4 x 4 bbox
+    assert frame.shape[:2] == (4 + 50, 4 + 50)
     assert make(model).render() is None
 
 
@@ -236,11 +272,15 @@ def test_reward_plugins_reset_components_and_errors(model):
     env.reset()
     assert fn.resets == 2
     _, reward, _, _, info = env.step(DRAW)
-    assert reward == 0.5 and info["reward_components"] == {"ink": 0.0}
-    bad = make(model, reward=lambda sketch: float("nan"))
+    assert info["score"] == 0.5 and info["reward_components"] == {"ink": 0.0}
+    assert reward == 0.0  # reward_mode "delta": the score did not change
+    bad = make(model, reward=lambda sketch: float("nan"), reward_mode="score")
     bad.reset()
     with pytest.raises(PluginError, match="not a finite number"):
         bad.step(DRAW)
+    # "delta" scores the reset sketch as its baseline, so the plugin fails at once
+    with pytest.raises(PluginError, match="not a finite number"):
+        make(model, reward=lambda sketch: float("nan")).reset()
 
 
 def test_sb3_td3_smoke_run(model):
@@ -302,6 +342,6 @@ def test_make_with_the_embedded_default_model():
 def test_plugin_reward_with_options_and_components_in_the_env():
     env = make(None, encoder="none", reward="symmetry", reward_options={"axis": "vertical"})
     env.reset(seed=0, options={"seed_strokes": [[0, 0, 0], [10, 20, 0], [10, -20, 1]]})
-    _, reward, _, _, info = env.step(LIFT)  # a pen-up move keeps the symmetric V
-    assert reward == pytest.approx(1.0)
+    _, _, _, _, info = env.step(LIFT)  # a pen-up move keeps the symmetric V
+    assert info["score"] == pytest.approx(1.0)
     assert set(info["reward_components"]) == {"vertical", "horizontal"}

@@ -113,6 +113,45 @@ def test_interrupt_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> No
     assert (run / "sketch.png").is_file()
 
 
+def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path: Path) -> None:
+    from safetensors.torch import load_file
+
+    cfg = TrainConfig(**{**TINY.__dict__, "episodes": 4, "checkpoint_every": 10})
+
+    def stop_after_two(st) -> None:
+        if st.episode == 2:
+            raise KeyboardInterrupt
+
+    train(cfg, tmp_path / "whole")
+    train(cfg, tmp_path / "split", stop_after_two)
+    assert len(list((tmp_path / "split").glob("replay-2.npz"))) == 1
+    train(cfg, tmp_path / "split", resume=True)
+    assert not list((tmp_path / "split").glob("replay-2.npz"))  # superseded by the last one
+
+    def rows(run: Path) -> list[tuple[str, ...]]:
+        return [tuple(r[c] for c in METRICS_COLUMNS if c != "wall_s") for r in _rows(run)]
+
+    assert rows(tmp_path / "split") == rows(tmp_path / "whole")
+    (a,) = (tmp_path / "whole").glob("checkpoint-*.safetensors")
+    (b,) = (tmp_path / "split").glob("checkpoint-*.safetensors")
+    wa, wb = load_file(a), load_file(b)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_replay_buffer_state_round_trips_and_shrinks_to_a_smaller_capacity() -> None:
+    from vinci_cli.ddpg import ReplayBuffer
+
+    buf = ReplayBuffer(5, 2, 5, np.random.default_rng(0), 2)
+    for i in range(7):  # wraps: holds transitions 2..6, pos 2
+        buf.add(np.full(2, i), np.zeros(5), float(i), np.zeros(2), False)
+    same = ReplayBuffer(5, 2, 5, np.random.default_rng(0), 2)
+    same.load_state_arrays(buf.state_arrays())
+    assert same.pos == buf.pos == 2 and list(same.reward) == list(buf.reward)
+    small = ReplayBuffer(3, 2, 5, np.random.default_rng(0), 2)
+    small.load_state_arrays(buf.state_arrays())
+    assert list(small.reward) == [4.0, 5.0, 6.0] and len(small) == 3 and small.pos == 0
+
+
 def test_resume_drops_rows_after_the_checkpoint(tmp_path: Path) -> None:
     run = tmp_path / "run"
     train(TrainConfig(**{**TINY.__dict__, "checkpoint_every": 2}), run)
@@ -216,7 +255,7 @@ def test_noise_decays_to_the_final_sigma() -> None:
     np.testing.assert_allclose(noise_sigmas(paper), [0.016, 0.016, 0.2, 0.2, 0.2])
     np.testing.assert_allclose(noise_sigmas(paper, _noise_sigma(paper, 10, 11)),
                                [0.0016, 0.0016, 0.02, 0.02, 0.02])
-    np.testing.assert_allclose(noise_sigmas(cfg), [0.2] * 5)
+    np.testing.assert_allclose(noise_sigmas(DDPGConfig(noise_offset_sigma=None)), [0.2] * 5)
     still = DDPGConfig(noise_sigma=0.0, noise_offset_sigma=0.1)
     np.testing.assert_allclose(noise_sigmas(still), [0.1, 0.1, 0, 0, 0])
 

@@ -62,10 +62,10 @@ class DDPGConfig:
     """Exploration noise: ``ou`` (Ornstein–Uhlenbeck, the paper's) or ``gaussian``."""
     noise_sigma: float = 0.2
     """Noise scale σ in action units ([-1, 1])."""
-    noise_offset_sigma: float | None = None
+    noise_offset_sigma: float | None = 0.016
     """σ of the two offset dimensions in action units (None: ``noise_sigma``, as for the pen
-    values); it decays in proportion to ``noise_sigma``. The paper's σ = 0.2 read in pixels,
-    the unit of its stroke offsets, is 0.2 / max_offset = 0.016."""
+    values); it decays in proportion to ``noise_sigma``. The default is the paper's σ = 0.2
+    read in pixels, the unit of its stroke offsets: 0.2 / 12.5 (max_offset) = 0.016."""
     noise_theta: float = 0.15
     """OU mean reversion θ."""
     noise_mu: float = 0.0
@@ -271,6 +271,30 @@ class ReplayBuffer:
         self.next_obs[i], self.done[i] = next_obs, float(done)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+
+    _FIELDS = ("obs", "action", "reward", "next_obs", "done")
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The stored transitions (ring layout), ``pos`` and ``capacity``, for checkpoints."""
+        out = {k: getattr(self, k)[: self.size] for k in self._FIELDS}
+        out["pos"] = np.array(self.pos, np.int64)
+        out["capacity"] = np.array(self.capacity, np.int64)
+        return out
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state_arrays`: with the same capacity the identical buffer (so the
+        same samples follow), otherwise the newest transitions that fit, oldest first."""
+        n, pos = len(arrays["reward"]), int(arrays["pos"])
+        if int(arrays["capacity"]) == self.capacity:
+            for k in self._FIELDS:
+                getattr(self, k)[:n] = arrays[k]
+            self.size, self.pos = n, pos
+            return
+        order = np.roll(np.arange(n), -pos)[-self.capacity:]  # chronological, newest kept
+        for k in self._FIELDS:
+            getattr(self, k)[: len(order)] = arrays[k][order]
+        self.size = len(order)
+        self.pos = self.size % self.capacity
 
     def sample_indices(self, n: int) -> np.ndarray:
         if self.size == 0:

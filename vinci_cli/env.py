@@ -34,6 +34,7 @@ from vinci_cli.strokes import START_TOKEN, as_stroke3, as_stroke5, check_finite,
 EncoderMode = Literal["streaming", "bidirectional", "none"]
 EndAction = Literal["never", "pen"]
 ObservationMode = Literal["latent", "raster"]
+RewardMode = Literal["score", "delta"]
 
 MAX_SEED_OFFSET = 1e5
 """Largest seed offset accepted, in pixels (as :func:`vinci_cli.strokes.check_finite`)."""
@@ -71,7 +72,7 @@ class SketchEnvConfig:
     paper's rule, p3 ends the episode (``terminated``) once ``min_strokes`` are drawn."""
     min_strokes: int = 0
     """With ``end_action="pen"``: p3 before this many agent strokes is taken as p2."""
-    snap: bool = False
+    snap: bool = True
     """Round each action's offsets to whole pixels (Quick, Draw! strokes are integer pixel
     offsets). The pen then sits on the pixel grid, so strokes with |dy| < 0.5 px stay on one
     row however many there are, instead of drifting off it by their rounding residue."""
@@ -85,6 +86,14 @@ class SketchEnvConfig:
     """A registered reward name, ``module:attr``, ``file.py:attr`` or a callable."""
     reward_options: Mapping[str, Any] = field(default_factory=dict)
     """Keyword options for the reward's factory (strings are converted by its annotations)."""
+    reward_mode: RewardMode = "delta"
+    """``"score"``: each step's reward is the reward function's score of the whole sketch.
+    ``"delta"`` (default): the change of that score since the previous step (the reset
+    sketch's score is the baseline), so an episode's undiscounted return is its final score
+    minus the starting one: potential-based shaping (Ng et al. 1999) of a reward given only
+    for the finished sketch, which is what the paper reports. The critic's values then stop
+    depending on the steps left, which the state does not show. ``info["score"]`` is the
+    score in both modes."""
     obs_scale: float | None = None
     """Pixels per unit of the previous stroke's offsets in the observation; None = the
     model's ``scale_factor`` (the units the Sketch-RNN decoder reads), or ``max_offset``
@@ -108,6 +117,7 @@ class SketchEnvConfig:
             ),
             ("end_action", self.end_action in ("never", "pen"), "must be never or pen"),
             ("observation", self.observation in ("latent", "raster"), "must be latent or raster"),
+            ("reward_mode", self.reward_mode in ("score", "delta"), "must be score or delta"),
             ("obs_scale", self.obs_scale is None or self.obs_scale > 0, "must be > 0"),
         ]
         for name, ok, what in checks:
@@ -460,6 +470,7 @@ class SketchEnv(gym.Env):
         self._prev_obs = self._obs_row(START_TOKEN)
         self._t = 0
         self._done = True
+        self._score: float | None = None
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -487,6 +498,8 @@ class SketchEnv(gym.Env):
         self._t = 0
         self._done = False
         self.reward_fn.reset()
+        self._score = (float(self.reward_fn(self.sketch)) if self.config.reward_mode == "delta"
+                       else None)
         return self._observation(), self._info(None)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -505,10 +518,15 @@ class SketchEnv(gym.Env):
             # an end row is not encoded (sketch-rnn encodes the sketch up to its end)
             self._latent = self._encoder.push(self._normalise(row[None])[0])
         self._prev_obs = self._obs_row(row)
-        reward = self.reward_fn(self.sketch)
+        score = float(self.reward_fn(self.sketch))
+        reward = score
+        if self._score is not None:  # reward_mode "delta"
+            reward, self._score = score - self._score, score
         truncated = not terminated and self._t >= self.config.max_strokes
         self._done = terminated or truncated
-        return self._observation(), reward, terminated, truncated, self._info(row)
+        info = self._info(row)
+        info["score"] = score
+        return self._observation(), reward, terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """``rgb_array``: the ink bbox plus the border (half per side), ``(H, W, 3)`` uint8."""

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
@@ -249,19 +250,21 @@ def run_episode(env: Any, policy: Callable[[np.ndarray], np.ndarray], seed: int 
     """Play one episode; ``on_step(obs, action, reward, next_obs, terminated)`` per step."""
     options = {"seed_strokes": seed_strokes} if seed_strokes is not None else None
     obs, _ = env.reset(seed=seed, options=options)
-    total, steps, reward = 0.0, 0, 0.0
+    total, steps, score = 0.0, 0, 0.0
     while True:
         action = policy(obs)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
+        next_obs, reward, terminated, truncated, info = env.step(action)
         reward = float(reward)
-        total += reward
+        # the sketch's score (the reward itself unless the env rewards score changes)
+        score = float(info.get("score", reward))
+        total += score
         steps += 1
         if on_step is not None:
             on_step(obs, action, reward, next_obs, terminated)
         obs = next_obs
         if terminated or truncated:
             break
-    return EpisodeResult(episode_strokes(env), reward, total / steps, steps)
+    return EpisodeResult(episode_strokes(env), score, total / steps, steps)
 
 
 def _episode_seed(seed: int, episode: int, stream: int) -> int:
@@ -329,14 +332,23 @@ class _Checkpoint(NamedTuple):
     tensors: dict[str, torch.Tensor]
 
 
-def _save_checkpoint(run_dir: Path, agent: DDPGAgent, state: dict[str, Any]) -> None:
+def _save_checkpoint(run_dir: Path, agent: DDPGAgent, state: dict[str, Any],
+                     buffer: ReplayBuffer | None = None) -> None:
     from safetensors.torch import save
 
     name = f"checkpoint-{state['episode']}.safetensors"
     fileio.write_bytes(run_dir / name, save(agent.state_tensors()))
-    fileio.write_json(run_dir / "checkpoint.json", {**state, "weights": name})
-    for old in run_dir.glob("checkpoint-*.safetensors"):  # keep only the one named
-        if old.name != name:
+    meta = {**state, "weights": name}
+    if buffer is not None:  # so that --resume continues exactly where the run stopped
+        replay = f"replay-{state['episode']}.npz"
+        raw = io.BytesIO()
+        np.savez(raw, **buffer.state_arrays())
+        fileio.write_bytes(run_dir / replay, raw.getvalue())
+        meta["replay"] = replay
+    fileio.write_json(run_dir / "checkpoint.json", meta)
+    keep = {name, meta.get("replay")}
+    for old in (*run_dir.glob("checkpoint-*.safetensors"), *run_dir.glob("replay-*.npz")):
+        if old.name not in keep:  # keep only the ones named
             old.unlink(missing_ok=True)
 
 
@@ -431,6 +443,13 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
         best = float(st["best_reward"]) if st.get("best_reward") is not None else -math.inf
         wall0, agent.updates = float(st.get("wall_s", 0.0)), int(st.get("updates", 0))
         buffer.rng.bit_generator.state = st["rng"]["replay"]
+        if st.get("replay"):  # older checkpoints have none: the buffer refills
+            try:
+                with np.load(run_dir / st["replay"]) as arrays:
+                    buffer.load_state_arrays(dict(arrays))
+            except (OSError, KeyError, ValueError) as exc:
+                raise InputError(f"run directory {str(run_dir)!r}: unreadable replay buffer "
+                                 f"{st['replay']!r} ({exc})") from None
         noise_rng.bit_generator.state = st["rng"]["noise"]
         rows = read_metrics(metrics_path)[:start_episode]
         _write_metrics(metrics_path, rows)  # drop rows after the checkpoint
@@ -493,7 +512,7 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
                 fh.flush()
                 os.fsync(fh.fileno())
                 if episode % config.checkpoint_every == 0 and episode < config.episodes:
-                    _save_checkpoint(run_dir, agent, state(episode))
+                    _save_checkpoint(run_dir, agent, state(episode), buffer)
                 if progress_callback is not None:
                     progress_callback(EpisodeStats(episode, res.steps, res.final_reward,
                                                    res.mean_reward, a_l, c_l, wall, best,
@@ -501,11 +520,11 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
     except KeyboardInterrupt:
         interrupted = True
     except BaseException:
-        _save_checkpoint(run_dir, agent, state(episode))
+        _save_checkpoint(run_dir, agent, state(episode), buffer)
         _write_summary(run_dir, config, rewards, best, None, first_solved,
                        wall0 + time.perf_counter() - t_start, interrupted=False, failed=True)
         raise
-    _save_checkpoint(run_dir, agent, state(episode))
+    _save_checkpoint(run_dir, agent, state(episode), buffer)
     eval_reward = None
     if not interrupted:
         eval_reward = _final_artifacts(run_dir, config, env, agent, rewards)
