@@ -107,9 +107,32 @@ def test_png_degenerate_sketches_render() -> None:
     for s in (seed_shape("line"), np.array([[3, 4, 1]], np.float32), np.zeros((0, 3))):
         g = _gray(render.render_png(s, render.RenderStyle(plain=True)))
         assert g.shape == (256, 256)
-    dot = _gray(render.render_png(np.array([[3, 4, 1]], np.float32),
-                                  render.RenderStyle(plain=True, line_width=6)))
-    assert (dot < 128).sum() > 10  # a single point is a visible dot
+    point = np.array([[3, 4, 1]], np.float32)
+    dot = _gray(render.render_png(point, render.RenderStyle(plain=True, line_width=6, dots=True)))
+    assert (dot < 128).sum() > 10  # with dots, a single point is a visible dot
+    move = _gray(render.render_png(point, render.RenderStyle(plain=True, line_width=6)))
+    assert (move < 128).sum() == 0  # by default it is a pen-up move: nothing is drawn
+    # a zero-length pen-down line (what the env inks as one pixel) is drawn either way
+    tap = np.array([[3, 4, 0], [0, 0, 1]], np.float32)
+    assert (_gray(render.render_png(tap, render.RenderStyle(plain=True, line_width=6))) < 128
+            ).sum() > 10
+
+
+def test_pen_up_moves_are_not_drawn_and_do_not_frame_the_picture() -> None:
+    # a 40-px horizontal line, then pen-up moves far away (what black-pixels agents do)
+    s = np.array([[0, 0, 0], [40, 0, 1], [0, 300, 1], [-200, 0, 1]], np.float32)
+    svg = render.render_svg(s, render.RenderStyle(plain=True))
+    root = ElementTree.fromstring(svg)
+    paths = [e for e in root.iter() if e.tag.endswith("path")]
+    assert len(paths) == 1  # the line; the moves leave no dots
+    vb = [float(v) for v in root.get("viewBox").replace(",", " ").split()]
+    assert vb[2] > 40 and vb[3] < 40  # framed on the line, not on the 300-px moves
+    g = _gray(render.render_png(s, render.RenderStyle(plain=True, border=8)))
+    cols = np.flatnonzero((g < 128).any(axis=0))
+    assert cols[-1] - cols[0] > 200  # the line fills the cell's width
+    with_dots = render.render_svg(s, render.RenderStyle(plain=True, dots=True))
+    dotted = ElementTree.fromstring(with_dots).iter()
+    assert len([e for e in dotted if e.tag.endswith("path")]) == 3
 
 
 def test_png_grid_fits_each_cell() -> None:

@@ -29,7 +29,7 @@ from PIL import Image, ImageColor, ImageDraw, ImageFont
 from vinci_cli import fileio
 from vinci_cli.data import SketchRecord, write_sketches_json
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import as_stroke3, bbox, to_absolute
+from vinci_cli.strokes import BBox, as_stroke3, bbox, to_absolute
 
 OUTPUT_SUFFIXES = (".svg", ".png", ".gif", ".json")
 """The output formats :func:`write_sketches` knows, by file suffix."""
@@ -53,6 +53,10 @@ class RenderStyle:
     """Canvas colour (PNG/GIF; SVG gets a background rectangle)."""
     plain: bool = False
     """Black on white, the seed in the same colour as the rest (ignores the colours above)."""
+    dots: bool = False
+    """Draw a one-point pen run as a dot. In stroke-3 it is a pen-up move that draws nothing,
+    which is how sketch-rnn and the environment's canvas treat it, so it is off by default;
+    turn it on for data whose one-point strokes are taps (raw Quick, Draw! strokes)."""
     antialias: bool = True
     """PNG/GIF: draw at 4x and downsample (smooth lines); False gives hard-edged pixels."""
     columns: int | None = None
@@ -146,6 +150,23 @@ def pen_runs(strokes: Any, n_seed: int = 0) -> list[Run]:
     return runs
 
 
+def drawn_runs(strokes: Any, n_seed: int, style: RenderStyle) -> list[Run]:
+    """The runs a renderer draws: :func:`pen_runs` without one-point runs unless ``dots``."""
+    return [r for r in pen_runs(strokes, n_seed) if style.dots or len(r.points) > 1]
+
+
+def ink_bbox(strokes: Any, style: RenderStyle) -> BBox:
+    """Bounding box of what is drawn (every point when nothing is), so that pen-up moves
+    that draw nothing do not shrink the drawing inside its frame."""
+    s3 = as_stroke3(strokes)
+    runs = drawn_runs(s3, 0, style)
+    if not runs:
+        return bbox(s3)
+    pts = np.concatenate([r.points for r in runs])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return BBox(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
 def sketch_of(record: SketchRecord | Any) -> SketchRecord:
     """Accept a :class:`SketchRecord` or a bare stroke-3 array."""
     return record if isinstance(record, SketchRecord) else SketchRecord(as_stroke3(record))
@@ -162,9 +183,10 @@ class _Fit(NamedTuple):
         return (pts - self.origin) * self.scale + self.offset
 
 
-def _fit(strokes: np.ndarray, width: float, height: float, border: float) -> _Fit:
-    """Scale and centre the sketch's bbox into a ``width`` × ``height`` box minus ``border``."""
-    box = bbox(strokes)
+def _fit(strokes: np.ndarray, width: float, height: float, border: float,
+         style: RenderStyle) -> _Fit:
+    """Scale and centre the drawing's bbox into a ``width`` × ``height`` box minus ``border``."""
+    box = ink_bbox(strokes, style)
     span = max(box.width, box.height)
     avail = min(width, height) - 2 * border
     scale = avail / span if span > 0 else 1.0
@@ -191,7 +213,7 @@ def _svg_path(dwg: svgwrite.Drawing, pts: np.ndarray, color: str, width: float) 
 
 def _svg_runs(dwg: svgwrite.Drawing, rec: SketchRecord, fit: _Fit | None, style: RenderStyle,
               width: float) -> None:
-    for run in pen_runs(rec.strokes, rec.n_seed):
+    for run in drawn_runs(rec.strokes, rec.n_seed, style):
         pts = run.points if fit is None else fit.apply(run.points)
         color = style.seed_ink if run.seed else style.ink
         dwg.add(_svg_path(dwg, pts, color, width))
@@ -205,7 +227,7 @@ def render_svg(record: SketchRecord | Any, style: RenderStyle | None = None) -> 
     """
     style = style or RenderStyle()
     rec = sketch_of(record)
-    box = bbox(rec.strokes)
+    box = ink_bbox(rec.strokes, style)
     span = max(box.width, box.height, 1e-6)
     units_per_px = span / (style.size - 2 * style.border)
     margin = style.border * units_per_px
@@ -242,7 +264,7 @@ def render_svg_grid(records: Sequence[SketchRecord | Any], style: RenderStyle | 
     dwg.add(dwg.rect(insert=(0, 0), size=(cols * cw, rows * ch), fill=style.paper))
     for k, rec in enumerate(recs):
         r, c = divmod(k, cols)
-        fit = _fit(rec.strokes, style.size, style.size, style.border)
+        fit = _fit(rec.strokes, style.size, style.size, style.border, style)
         fit = fit._replace(offset=fit.offset + np.array([c * cw, r * ch]))
         _svg_runs(dwg, rec, fit, style, style.line_width)
         if style.captions and k < len(style.captions):
@@ -262,7 +284,7 @@ def _draw_runs(draw: ImageDraw.ImageDraw, rec: SketchRecord, fit: _Fit, style: R
     strokes = rec.strokes if rows is None else rec.strokes[:rows]
     width = max(1, round(style.line_width * k))
     rad = (width - 1) / 2  # pillow bboxes are inclusive: this gives a cap exactly `width` wide
-    for run in pen_runs(strokes, rec.n_seed):
+    for run in drawn_runs(strokes, rec.n_seed, style):
         pts = fit.apply(run.points) * k
         color = style.seed_ink if run.seed else style.ink
         flat = [(float(x), float(y)) for x, y in pts]
@@ -294,7 +316,7 @@ def _raster(recs: Sequence[SketchRecord], style: RenderStyle,
     draw = ImageDraw.Draw(img)
     for i, rec in enumerate(recs):
         r, c = divmod(i, cols)
-        fit = _fit(rec.strokes, style.size, style.size, style.border)
+        fit = _fit(rec.strokes, style.size, style.size, style.border, style)
         fit = fit._replace(offset=fit.offset + np.array([c * cw, r * ch]))
         _draw_runs(draw, rec, fit, style, k, None if rows is None else rows[i])
     if k > 1:

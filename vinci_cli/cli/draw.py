@@ -174,6 +174,10 @@ def register(app: typer.Typer) -> None:
         plain: Annotated[
             bool, typer.Option("--plain", help="Black on white, the seed in black too.")
         ] = False,
+        dots: Annotated[
+            bool, typer.Option("--dots", help="Draw one-point strokes (taps) as dots; by "
+                               "default they are pen-up moves and draw nothing.")
+        ] = False,
     ) -> None:
         """Continue a seed with Sketch-RNN models or a trained agent and write the pictures."""
         check_output_path(output)
@@ -181,7 +185,7 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"-n/--count must be at least 1, got {count}")
         style = {"size": png_size, "line_width": line_width, "border": border,
                  "columns": columns, "color": color, "seed_color": seed_color,
-                 "plain": plain or None}
+                 "plain": plain or None, "dots": dots or None}
         make_style(**style)  # bad style options fail before any drawing
         seed = read_seed(seed_shape_name, seed_file, size, points)
         records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len)
