@@ -15,12 +15,13 @@ from typer.testing import CliRunner
 from vinci_cli.cli import app
 
 
-def _train(runner: CliRunner, run: Path, *extra: str) -> dict:
-    res = runner.invoke(app, ["train", "--reward", "pixels", "--seed", "0", "--device", "cpu",
-                              "--run-dir", str(run), *extra])
+def _train(runner: CliRunner, run: Path, *extra: str, reward: str = "pixels",
+           seed: int = 0) -> dict:
+    res = runner.invoke(app, ["train", "--reward", reward, "--seed", str(seed), "--device",
+                              "cpu", "--run-dir", str(run), *extra])
     assert res.exit_code == 0, res.stderr
     summary = json.loads((run / "summary.json").read_text())
-    assert summary["reward"] == "pixels"
+    assert summary["reward"] == reward
     for name in ("config.json", "metrics.csv", "reward_curve.png", "sketch.svg", "sketch.png"):
         assert (run / name).is_file(), name
     return summary
@@ -44,6 +45,27 @@ def test_paper_pixels_experiment_fast_twin(runner, tmp_path):
     assert res.exit_code == 0, res.stderr
     report = json.loads(res.stdout)
     assert -1.0 <= report["mean"] <= 1.0
+
+
+@pytest.mark.slow
+def test_paper_black_pixels_experiment_reaches_0_9_within_100_episodes(runner, tmp_path):
+    # seed 3 held +1.0 from episode 35 on in docs/paper-results.md (about 10 minutes)
+    summary = _train(runner, tmp_path / "run", "--episodes", "100", reward="black-pixels",
+                     seed=3)
+    assert summary["episodes"] == 100
+    assert summary["final_reward"] >= 0.9
+    assert summary["eval_reward"] >= 0.9
+
+
+def test_paper_black_pixels_experiment_fast_twin(runner, tmp_path):
+    summary = _train(runner, tmp_path / "run", "--episodes", "2", "--max-strokes", "12",
+                     "--learning-starts", "8", "--batch-size", "8", reward="black-pixels",
+                     seed=3)
+    assert summary["episodes"] == 2
+    assert -1.0 <= summary["final_reward"] <= 1.0
+    # the run used the defaults that make black-pixels learnable
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
+    assert cfg["ddpg"]["noise_offset_sigma"] == pytest.approx(0.016)
 
 
 def _torrance(runner: CliRunner, out: Path, shared: Path, responses: str,
