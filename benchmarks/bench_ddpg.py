@@ -89,6 +89,18 @@ def peak_flops(reps: int = 5) -> float:
     return best
 
 
+def stream_bandwidth(n: int = 16 * 2**20, reps: int = 5) -> float:
+    """Best bytes/s of ``c = a + b`` over float32 arrays far larger than the caches."""
+    a, b, c = torch.ones(n), torch.ones(n), torch.empty(n)
+    torch.add(a, b, out=c)
+    best = 0.0
+    for _ in range(reps):
+        t = time.perf_counter()
+        torch.add(a, b, out=c)
+        best = max(best, 12 * n / (time.perf_counter() - t))
+    return best
+
+
 def measure(threads: int, reps: int) -> dict[str, float]:
     torch.set_num_threads(threads)
     cfg = DDPGConfig()
@@ -127,6 +139,7 @@ def measure(threads: int, reps: int) -> dict[str, float]:
         if len(peaks) < reps // 5 + 1:
             peaks.append(peak_flops(2))
     peak = max(peaks)
+    bandwidth = stream_bandwidth()
     flops = matmul_flops_per_update(OBS_DIM, cfg)
     v, p = statistics.median(tv), statistics.median(tp)
     g, o = statistics.median(tg), statistics.median(to)
@@ -136,6 +149,11 @@ def measure(threads: int, reps: int) -> dict[str, float]:
         "grad_frac_peak_performed": flops.performed / g / peak,
         # Adam reads p, g, m, v and writes p, m, v; the lerp reads θ, θ' and writes θ'
         "param_pass_gbps": n_params * 4 * (7 + 3) / o / 1e9,
+        "stream_gbps": bandwidth / 1e9,
+        # a roofline: every performed FLOP at the matmul peak plus the parameter pass at the
+        # measured bandwidth; the textbook FLOPs over that time is the best fraction possible
+        "roofline_frac_peak_textbook": flops.textbook / peak / (
+            flops.performed / peak + n_params * 4 * (7 + 3) / bandwidth),
         "threads": threads, "peak_gflops": peak / 1e9,
         "vinci_ms": v * 1e3, "plain_ms": p * 1e3, "speedup": p / v,
         "textbook_gflop": flops.textbook / 1e9, "performed_gflop": flops.performed / 1e9,
@@ -166,7 +184,10 @@ def main() -> None:
         print(f"  parts alone: gradients {r['grad_ms']:.1f} ms "
               f"({r['grad_frac_peak_performed']:.0%} of peak on what they perform) + "
               f"Adam and soft updates {r['param_pass_ms']:.1f} ms over {r['params']:,} "
-              f"parameters ({r['param_pass_gbps']:.1f} GB/s)")
+              f"parameters ({r['param_pass_gbps']:.1f} GB/s; stream a+b: "
+              f"{r['stream_gbps']:.1f} GB/s)")
+        print(f"  roofline (performed FLOPs at peak + the parameter pass at stream bandwidth): "
+              f"at most {r['roofline_frac_peak_textbook']:.0%} of peak on the textbook count")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ def test_paper_pixels_experiment_fast_twin(runner, tmp_path):
 
 @pytest.mark.slow
 def test_paper_black_pixels_experiment_reaches_0_9_within_100_episodes(runner, tmp_path):
-    # seed 3 held +1.0 from episode 35 on in docs/paper-results.md (about 10 minutes)
+    # seed 3 scored >= 0.9 in each of its last 22 episodes in docs/paper-results.md (~12 min)
     summary = _train(runner, tmp_path / "run", "--episodes", "100", reward="black-pixels",
                      seed=3)
     assert summary["episodes"] == 100
