@@ -10,7 +10,9 @@ Writes, under ``--out`` (default ``docs/img``): ``paper-<reward>-curves.png`` (f
 episode, one line per seed; the paper's figures 7b/8b) and ``paper-<reward>-sketches.png`` (each
 seed's greedy sketch drawn by ``vinci_cli.render``; figures 7a/8a),
 ``paper-<reward>-canvas.png`` (the same episodes as the env's canvas, i.e. the ink the reward
-counted), plus ``--json`` results. Runs go under ``--runs``.
+counted), plus ``--json`` results. Runs go under ``--runs``. Each experiment starts from
+``configs/paper-<reward>.toml`` where there is one (``black-pixels``: a stronger offset
+penalty), then the budget and seed.
 
     nice -n 5 python benchmarks/paper_results.py --seeds 0 1 2 3 4 [--rewards pixels black-pixels]
     python benchmarks/paper_results.py --reuse ...   # figures and table from finished runs
@@ -28,9 +30,18 @@ from typing import Any
 import numpy as np
 
 from vinci_cli import fileio
-from vinci_cli.trainer import TrainConfig, load_agent, merge_config, read_metrics, train
+from vinci_cli.trainer import (
+    TrainConfig,
+    load_agent,
+    load_toml_config,
+    merge_config,
+    read_metrics,
+    train,
+)
 
 EPISODES = {"pixels": 20, "black-pixels": 100}
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+"""``paper-<reward>.toml`` here is the experiment's configuration (as ``vinci train --config``)."""
 
 
 def describe(strokes: np.ndarray) -> dict[str, Any]:
@@ -126,7 +137,9 @@ def main() -> None:
         for seed in args.seeds:
             run_dir = args.runs / f"{reward}-seed{seed}"
             env = {"model": args.model} if args.model else {}
-            cfg = merge_config(TrainConfig(), {"reward": reward, "episodes": budget,
+            toml = CONFIGS / f"paper-{reward}.toml"
+            base = load_toml_config(toml) if toml.is_file() else TrainConfig()
+            cfg = merge_config(base, {"reward": reward, "episodes": budget,
                                                "seed": seed, "threads": args.threads,
                                                "env_options": env, "device": "cpu"}, {})
             if (run_dir / "summary.json").exists() and args.reuse:

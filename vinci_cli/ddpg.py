@@ -85,9 +85,12 @@ class DDPGConfig:
     """L2 weight decay of the actor optimiser."""
     critic_weight_decay: float = 0.0
     """L2 weight decay of the critic optimiser (Lillicrap et al. used 1e-2)."""
-    offset_l2: float = 1.0
+    offset_l2: float = 0.01
     """Weight λ of ``λ·mean‖k·μ‖²`` on the actor's pre-tanh offsets in the actor loss: keeps
-    the offsets out of tanh saturation, where DDPG's gradient vanishes (docs/ddpg.md)."""
+    the offsets out of tanh saturation, where DDPG's gradient vanishes (docs/ddpg.md). Its
+    pull is relative to the critic's values: under the environment's default per-step score
+    changes (returns within ±2) 0.01 balances like 1.0 did under per-step scores (returns
+    up to ±100). ``black-pixels`` wants the strong pull, 1.0 (configs/paper-black-pixels.toml)."""
     offset_l2_free: float = 0.0
     """Pre-tanh offset magnitude that ``offset_l2`` leaves alone: the penalty is
     ``λ·mean‖max(|u| − free, 0)‖²``. 0 is a plain L2 pull towards zero offsets; e.g. 2.0
