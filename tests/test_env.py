@@ -101,8 +101,7 @@ def test_action_mapping_and_pen_semantics(model):
 
 
 def test_snap_rounds_offsets_so_flat_strokes_stay_on_one_row():
-    env = make(None, encoder="none", max_offset=10.0, reward="black-pixels", reward_mode="score")
-    assert env.config.snap  # the default
+    env = make(None, encoder="none", max_offset=10.0, reward="black-pixels", snap=True)
     env.reset(seed=0)
     np.testing.assert_allclose(env.action_to_stroke([0.26, -0.04, 1, 0, 0]), [3, 0, 1, 0, 0])
     np.testing.assert_allclose(env.action_to_stroke([-0.26, 0.049, 1, 0, 0]), [-3, 0, 1, 0, 0])
@@ -112,8 +111,8 @@ def test_snap_rounds_offsets_so_flat_strokes_stay_on_one_row():
         _, reward, _, _, _ = env.step(flat)
     assert env.sketch.bbox.height == 1  # one row: the residues were rounded away
     assert reward == 1.0
-    loose = make(None, encoder="none", max_offset=10.0, reward="black-pixels", snap=False,
-                 reward_mode="score")
+    loose = make(None, encoder="none", max_offset=10.0, reward="black-pixels")
+    assert not loose.config.snap  # the default
     loose.reset(seed=0)
     for _ in range(30):
         _, loose_reward, _, _, _ = loose.step(flat)
@@ -126,7 +125,7 @@ def test_delta_rewards_telescope_to_the_final_score():
     scores, deltas = [], []
     for mode, out in (("score", scores), ("delta", deltas)):
         env = make(None, encoder="none", reward="black-pixels", reward_mode=mode)
-        assert env.config.reward_mode == "delta" or mode == "score"
+        assert env.config.reward_mode == mode
         env.reset(seed=0)
         for a in actions:
             _, r, _, _, info = env.step(a)
@@ -193,8 +192,10 @@ def test_seed_strokes_are_drawn_and_encoded(model):
     np.testing.assert_allclose(obs[8:], [0, 30 / 8, 0, 1, 0])  # the last seed row
     # the reward scores the whole sketch (seed included); the agent's strokes add to it
     _, reward, _, _, info = env.step(LIFT)
-    assert info["score"] == pytest.approx((2 * 61 - 31 * 31) / (31 * 31))
-    assert reward == 0.0  # a pen-up move: the score did not change from the seed's
+    assert reward == info["score"] == pytest.approx((2 * 61 - 31 * 31) / (31 * 31))
+    delta = make(model, encoder="bidirectional", reward="black-pixels", reward_mode="delta")
+    delta.reset(seed=0, options={"seed_strokes": seed3})
+    assert delta.step(LIFT)[1] == 0.0  # a pen-up move: the score did not change from the seed's
     assert env.stroke3().shape == (4, 3)
     stream = make(model, encoder="streaming")
     obs_s, _ = stream.reset(seed=0, options={"seed_strokes": seed3})
@@ -224,8 +225,7 @@ def test_render_and_raster_observation(model):
     assert (obs == 0).any()
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    # ink bbox plus the 50-px border: LIFT's 2.5-px offsets snap to 3 px, a 4 x 4 bbox
-    assert frame.shape[:2] == (4 + 50, 4 + 50)
+    assert frame.shape[:2] == (3 + 50, 4 + 50)  # ink bbox 4 x 3 plus the 50-px border
     assert make(model).render() is None
 
 
@@ -272,15 +272,14 @@ def test_reward_plugins_reset_components_and_errors(model):
     env.reset()
     assert fn.resets == 2
     _, reward, _, _, info = env.step(DRAW)
-    assert info["score"] == 0.5 and info["reward_components"] == {"ink": 0.0}
-    assert reward == 0.0  # reward_mode "delta": the score did not change
-    bad = make(model, reward=lambda sketch: float("nan"), reward_mode="score")
+    assert reward == info["score"] == 0.5 and info["reward_components"] == {"ink": 0.0}
+    bad = make(model, reward=lambda sketch: float("nan"))
     bad.reset()
     with pytest.raises(PluginError, match="not a finite number"):
         bad.step(DRAW)
     # "delta" scores the reset sketch as its baseline, so the plugin fails at once
     with pytest.raises(PluginError, match="not a finite number"):
-        make(model, reward=lambda sketch: float("nan")).reset()
+        make(model, reward=lambda sketch: float("nan"), reward_mode="delta").reset()
 
 
 def test_sb3_td3_smoke_run(model):

@@ -255,7 +255,7 @@ def test_noise_decays_to_the_final_sigma() -> None:
     np.testing.assert_allclose(noise_sigmas(paper), [0.016, 0.016, 0.2, 0.2, 0.2])
     np.testing.assert_allclose(noise_sigmas(paper, _noise_sigma(paper, 10, 11)),
                                [0.0016, 0.0016, 0.02, 0.02, 0.02])
-    np.testing.assert_allclose(noise_sigmas(DDPGConfig(noise_offset_sigma=None)), [0.2] * 5)
+    np.testing.assert_allclose(noise_sigmas(cfg), [0.2] * 5)
     still = DDPGConfig(noise_sigma=0.0, noise_offset_sigma=0.1)
     np.testing.assert_allclose(noise_sigmas(still), [0.1, 0.1, 0, 0, 0])
 

@@ -62,10 +62,11 @@ class DDPGConfig:
     """Exploration noise: ``ou`` (Ornstein–Uhlenbeck, the paper's) or ``gaussian``."""
     noise_sigma: float = 0.2
     """Noise scale σ in action units ([-1, 1])."""
-    noise_offset_sigma: float | None = 0.016
+    noise_offset_sigma: float | None = None
     """σ of the two offset dimensions in action units (None: ``noise_sigma``, as for the pen
-    values); it decays in proportion to ``noise_sigma``. The default is the paper's σ = 0.2
-    read in pixels, the unit of its stroke offsets: 0.2 / 12.5 (max_offset) = 0.016."""
+    values); it decays in proportion to ``noise_sigma``. The paper's σ = 0.2 read in pixels,
+    the unit of its stroke offsets, is 0.2 / 12.5 (max_offset) = 0.016, what
+    configs/paper-black-pixels.toml uses."""
     noise_theta: float = 0.15
     """OU mean reversion θ."""
     noise_mu: float = 0.0
@@ -85,12 +86,12 @@ class DDPGConfig:
     """L2 weight decay of the actor optimiser."""
     critic_weight_decay: float = 0.0
     """L2 weight decay of the critic optimiser (Lillicrap et al. used 1e-2)."""
-    offset_l2: float = 0.01
+    offset_l2: float = 1.0
     """Weight λ of ``λ·mean‖k·μ‖²`` on the actor's pre-tanh offsets in the actor loss: keeps
     the offsets out of tanh saturation, where DDPG's gradient vanishes (docs/ddpg.md). Its
-    pull is relative to the critic's values: under the environment's default per-step score
-    changes (returns within ±2) 0.01 balances like 1.0 did under per-step scores (returns
-    up to ±100). ``black-pixels`` wants the strong pull, 1.0 (configs/paper-black-pixels.toml)."""
+    pull is relative to the critic's values: with per-step scores (returns up to ±100) 1.0
+    leaves long strokes possible; with the env's ``reward_mode="delta"`` (returns within ±2)
+    it is 100 times stronger, and 0.01 gives the same balance."""
     offset_l2_free: float = 0.0
     """Pre-tanh offset magnitude that ``offset_l2`` leaves alone: the penalty is
     ``λ·mean‖max(|u| − free, 0)‖²``. 0 is a plain L2 pull towards zero offsets; e.g. 2.0

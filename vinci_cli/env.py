@@ -72,7 +72,7 @@ class SketchEnvConfig:
     paper's rule, p3 ends the episode (``terminated``) once ``min_strokes`` are drawn."""
     min_strokes: int = 0
     """With ``end_action="pen"``: p3 before this many agent strokes is taken as p2."""
-    snap: bool = True
+    snap: bool = False
     """Round each action's offsets to whole pixels (Quick, Draw! strokes are integer pixel
     offsets). The pen then sits on the pixel grid, so strokes with |dy| < 0.5 px stay on one
     row however many there are, instead of drifting off it by their rounding residue."""
@@ -86,14 +86,14 @@ class SketchEnvConfig:
     """A registered reward name, ``module:attr``, ``file.py:attr`` or a callable."""
     reward_options: Mapping[str, Any] = field(default_factory=dict)
     """Keyword options for the reward's factory (strings are converted by its annotations)."""
-    reward_mode: RewardMode = "delta"
-    """``"score"``: each step's reward is the reward function's score of the whole sketch.
-    ``"delta"`` (default): the change of that score since the previous step (the reset
+    reward_mode: RewardMode = "score"
+    """``"score"`` (default): each step's reward is the reward function's score of the whole
+    sketch. ``"delta"``: the change of that score since the previous step (the reset
     sketch's score is the baseline), so an episode's undiscounted return is its final score
     minus the starting one: potential-based shaping (Ng et al. 1999) of a reward given only
     for the finished sketch, which is what the paper reports. The critic's values then stop
-    depending on the steps left, which the state does not show. ``info["score"]`` is the
-    score in both modes."""
+    depending on the steps left, which the state does not show (configs/
+    paper-black-pixels.toml). ``info["score"]`` is the score in both modes."""
     obs_scale: float | None = None
     """Pixels per unit of the previous stroke's offsets in the observation; None = the
     model's ``scale_factor`` (the units the Sketch-RNN decoder reads), or ``max_offset``
