@@ -158,13 +158,15 @@ def main() -> None:
             agent = load_agent(run_dir)
             env = agent.make_env(env_options={**agent.config.env_options,
                                               "render_mode": "rgb_array"})
-            strokes = agent.rollout(env=env, seed=0)
+            fresh = agent.episode(env, seed=0)  # the greedy episode again, in this process
+            strokes = fresh.strokes
             canvases.append(env.render()[:, :, 0])  # what the reward saw: the env's own ink
             env.close()
             sketches.append(strokes)
             row = {"reward": reward, "seed": seed, "episodes": budget,
                    "final_reward": final, "episodes_to_0.9": first,
-                   "eval_reward": evaluation, "wall_s": round(wall, 1),
+                   "eval_reward": evaluation, "fresh_eval": fresh.final_reward,
+                   "wall_s": round(wall, 1),
                    "sketch": describe(strokes), "run_dir": str(run_dir)}
             results.append(row)
             print(json.dumps(row), flush=True)

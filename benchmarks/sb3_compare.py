@@ -57,7 +57,9 @@ def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: Train
     class Finals(BaseCallback):
         def _on_step(self) -> bool:
             if self.locals["dones"][0]:
-                finals.append(float(self.locals["rewards"][0]))
+                # the sketch's score (with reward_mode "delta" the reward is its change)
+                info = self.locals["infos"][0]
+                finals.append(float(info.get("score", self.locals["rewards"][0])))
                 # the same σ schedule as Vinci's trainer, for the next episode
                 noise._sigma = noise_sigmas(d, noise_sigma_at(d, len(finals), episodes))
             return True
@@ -74,8 +76,9 @@ def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: Train
     obs, _ = env.reset(seed=seed)
     while True:
         action, _ = model.predict(obs, deterministic=True)
-        obs, r, term, trunc, _ = env.step(action)
+        obs, r, term, trunc, info = env.step(action)
         if term or trunc:
+            r = info.get("score", r)
             break
     first = next((i + 1 for i, r_ in enumerate(finals) if r_ >= cfg.threshold), None)
     return {"impl": "sb3", "wall_s": round(wall, 1), "episodes": len(finals),
