@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -123,8 +124,14 @@ def test_env_opt(runner: CliRunner, tmp_path: Path, config_file: Path) -> None:
                           "--env-opt", "encoder=none"])
     assert res.exit_code == 0, res.stderr
     env = json.loads((run / "config.json").read_text())["train"]["env_options"]
-    # replaces the TOML's table
-    assert env == {"end_action": "pen", "min_strokes": 3, "encoder": "none"}
+    # replaces the TOML's table (whose keys fall back to the defaults, written out)
+    assert {k: env[k] for k in ("end_action", "min_strokes", "encoder")} == {
+        "end_action": "pen", "min_strokes": 3, "encoder": "none"}
+    toml_table = tomllib.loads(config_file.read_text()).get("env_options", {})
+    from vinci_cli.env import SketchEnvConfig
+
+    for key in set(toml_table) - {"end_action", "min_strokes", "encoder"}:
+        assert env[key] == getattr(SketchEnvConfig(), key)
     res = _train(runner, ["--episodes", "1", "--run-dir", str(tmp_path / "r2"), "--config",
                           str(config_file), "--env-opt", "colour=red", "--env-opt",
                           "encoder=none"])

@@ -72,6 +72,10 @@ def test_run_dir_contents(tmp_path: Path) -> None:
     assert summary.eval_reward == s["eval_reward"]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["train"]["ddpg"]["actor_lr"] == TINY.ddpg.actor_lr
+    # every env option in effect is written out, so the run outlives a change of defaults
+    env_opts = cfg["train"]["env_options"]
+    assert env_opts["snap"] is False and env_opts["reward_mode"] == "score"
+    assert env_opts["border"] == 50 and "reward" not in env_opts
     assert cfg["train"]["ddpg"]["tau"] == 0.01 and cfg["obs_dim"] == 5
     assert [st.episode for st in seen] == [1, 2, 3]
     assert seen[-1].best_reward == pytest.approx(s["best_reward"])

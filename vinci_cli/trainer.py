@@ -422,6 +422,20 @@ def train(config: TrainConfig, run_dir: str | Path,
         env.close()
 
 
+def _pinned(config: TrainConfig, env: Any) -> TrainConfig:
+    """``config`` with every environment option in effect written out, so that a saved run
+    keeps its environment when a default changes later."""
+    from vinci_cli.env import SketchEnvConfig
+
+    env_cfg = getattr(env.unwrapped, "config", None)
+    if not isinstance(env_cfg, SketchEnvConfig):
+        return config
+    owned = {"reward", "reward_options", "max_strokes", "max_offset"}  # TrainConfig's own
+    in_effect = {f.name: getattr(env_cfg, f.name) for f in dataclasses.fields(env_cfg)
+                 if f.name not in owned}
+    return dataclasses.replace(config, env_options={**in_effect, **config.env_options})
+
+
 def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
            progress_callback: Callable[[EpisodeStats], None] | None,
            resume: bool) -> TrainSummary:
@@ -460,8 +474,8 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
             raise InputError(f"--run-dir {str(run_dir)!r} already holds a run (use --resume)")
         _write_metrics(metrics_path, [])
         rewards = []
-    fileio.write_json(run_dir / "config.json",
-                      {"train": config.to_dict(), "obs_dim": obs_dim, "device": str(device)})
+    fileio.write_json(run_dir / "config.json", {"train": _pinned(config, env).to_dict(),
+                                                "obs_dim": obs_dim, "device": str(device)})
 
     def state(episode: int) -> dict[str, Any]:
         return {"episode": episode, "total_steps": total_steps, "updates": agent.updates,
