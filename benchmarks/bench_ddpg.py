@@ -41,6 +41,9 @@ from vinci_cli.ddpg import (
 )
 
 OBS_DIM = 133  # z 128 ⊕ previous stroke 5
+PARAM_PASS_BYTES = 4 * (7 + 3)
+"""float32 bytes per parameter the parameter pass moves: Adam reads p, g, m, v and writes
+p, m, v; the soft update reads θ, θ' and writes θ'."""
 
 
 class PlainDDPG:
@@ -147,13 +150,12 @@ def measure(threads: int, reps: int) -> dict[str, float]:
     return {
         "grad_ms": g * 1e3, "param_pass_ms": o * 1e3, "params": n_params,
         "grad_frac_peak_performed": flops.performed / g / peak,
-        # Adam reads p, g, m, v and writes p, m, v; the lerp reads θ, θ' and writes θ'
-        "param_pass_gbps": n_params * 4 * (7 + 3) / o / 1e9,
+        "param_pass_gbps": n_params * PARAM_PASS_BYTES / o / 1e9,
         "stream_gbps": bandwidth / 1e9,
         # a roofline: every performed FLOP at the matmul peak plus the parameter pass at the
         # measured bandwidth; the textbook FLOPs over that time is the best fraction possible
         "roofline_frac_peak_textbook": flops.textbook / peak / (
-            flops.performed / peak + n_params * 4 * (7 + 3) / bandwidth),
+            flops.performed / peak + n_params * PARAM_PASS_BYTES / bandwidth),
         "threads": threads, "peak_gflops": peak / 1e9,
         "vinci_ms": v * 1e3, "plain_ms": p * 1e3, "speedup": p / v,
         "textbook_gflop": flops.textbook / 1e9, "performed_gflop": flops.performed / 1e9,

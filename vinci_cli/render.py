@@ -29,7 +29,7 @@ from PIL import Image, ImageColor, ImageDraw, ImageFont
 from vinci_cli import fileio
 from vinci_cli.data import SketchRecord, write_sketches_json
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import BBox, as_stroke3, bbox, to_absolute
+from vinci_cli.strokes import BBox, as_stroke3, bbox, points_bbox, to_absolute
 
 OUTPUT_SUFFIXES = (".svg", ".png", ".gif", ".json")
 """The output formats :func:`write_sketches` knows, by file suffix."""
@@ -162,9 +162,7 @@ def ink_bbox(strokes: Any, style: RenderStyle) -> BBox:
     runs = drawn_runs(s3, 0, style)
     if not runs:
         return bbox(s3)
-    pts = np.concatenate([r.points for r in runs])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    return BBox(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return points_bbox(np.concatenate([r.points for r in runs]))
 
 
 def sketch_of(record: SketchRecord | Any) -> SketchRecord:

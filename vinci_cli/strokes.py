@@ -141,7 +141,13 @@ def bbox(strokes: ArrayLike, origin: tuple[float, float] = (0.0, 0.0)) -> BBox:
     points = to_absolute(strokes, origin)
     if len(points) == 0:
         return BBox(origin[0], origin[1], origin[0], origin[1])
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    return points_bbox(points)
+
+
+def points_bbox(points: ArrayLike) -> BBox:
+    """Bounding box of a non-empty ``(n, 2)`` array of absolute points."""
+    pts = np.asarray(points)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
     return BBox(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 

@@ -272,7 +272,6 @@ def _episode_seed(seed: int, episode: int, stream: int) -> int:
                >> np.uint64(1))
 
 
-
 # ---------------------------------------------------------------- run directory
 
 
@@ -333,20 +332,18 @@ class _Checkpoint(NamedTuple):
 
 
 def _save_checkpoint(run_dir: Path, agent: DDPGAgent, state: dict[str, Any],
-                     buffer: ReplayBuffer | None = None) -> None:
+                     buffer: ReplayBuffer) -> None:
     from safetensors.torch import save
 
     name = f"checkpoint-{state['episode']}.safetensors"
     fileio.write_bytes(run_dir / name, save(agent.state_tensors()))
-    meta = {**state, "weights": name}
-    if buffer is not None:  # so that --resume continues exactly where the run stopped
-        replay = f"replay-{state['episode']}.npz"
-        raw = io.BytesIO()
-        np.savez(raw, **buffer.state_arrays())
-        fileio.write_bytes(run_dir / replay, raw.getvalue())
-        meta["replay"] = replay
-    fileio.write_json(run_dir / "checkpoint.json", meta)
-    keep = {name, meta.get("replay")}
+    # the replay buffer too, so that --resume continues exactly where the run stopped
+    replay = f"replay-{state['episode']}.npz"
+    raw = io.BytesIO()
+    np.savez(raw, **buffer.state_arrays())
+    fileio.write_bytes(run_dir / replay, raw.getvalue())
+    fileio.write_json(run_dir / "checkpoint.json", {**state, "weights": name, "replay": replay})
+    keep = {name, replay}
     for old in (*run_dir.glob("checkpoint-*.safetensors"), *run_dir.glob("replay-*.npz")):
         if old.name not in keep:  # keep only the ones named
             old.unlink(missing_ok=True)
