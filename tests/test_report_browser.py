@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -22,10 +23,16 @@ FLAGS = (
     "--no-first-run",
 )
 
+HAVE_BROWSER = CHROMIUM.exists() and CHROMEDRIVER.exists()
+if not HAVE_BROWSER and os.environ.get("VINCI_REQUIRE_BROWSER"):
+    # CI sets this: there the browser tests must run, never skip quietly
+    raise RuntimeError("VINCI_REQUIRE_BROWSER is set but /usr/bin/chromium or "
+                       "/usr/bin/chromedriver is missing")
+
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(
-        not (CHROMIUM.exists() and CHROMEDRIVER.exists()),
+        not HAVE_BROWSER,
         reason="needs Debian's chromium and chromium-driver (/usr/bin/chromium, "
         "/usr/bin/chromedriver); .ci/run installs them",
     ),
