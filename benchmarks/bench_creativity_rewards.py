@@ -34,10 +34,10 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from vinci_cli import store
+    from vinci_cli.model import store
+    from vinci_cli.model.sketch_rnn import sample
     from vinci_cli.rewards import Sketch, load_reward
-    from vinci_cli.shapes import seed_shape
-    from vinci_cli.sketch_rnn import sample
+    from vinci_cli.sketch.shapes import seed_shape
 
     seed = seed_shape("circle")
     ref = store.load_model(args.reference)

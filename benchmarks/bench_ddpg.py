@@ -30,7 +30,7 @@ import time
 import numpy as np
 import torch
 
-from vinci_cli.ddpg import (
+from vinci_cli.rl.ddpg import (
     Actor,
     Critic,
     DDPGAgent,

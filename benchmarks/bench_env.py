@@ -25,9 +25,9 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
-from vinci_cli.env import SketchEnv
-from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
-from vinci_cli.strokes import stroke3_to_polylines
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.rl.env import SketchEnv
+from vinci_cli.sketch.strokes import stroke3_to_polylines
 
 MAX_STROKES = 200
 
@@ -106,7 +106,7 @@ def bench_canvas(episodes: int, rng: np.random.Generator) -> None:
 
 def _model(spec: str) -> tuple[SketchRNN, str]:
     try:
-        from vinci_cli import store
+        from vinci_cli.model import store
 
         model = store.load_model(spec)
         if model.encoder is None:
@@ -206,7 +206,7 @@ def bench_agreement(model: SketchRNN, rng: np.random.Generator, episodes: int) -
         print(f"| {w[0]} + {w[1]} | " + " | ".join(cells) + " |")
 
     # natural drawings: long doodles fed as seeds, latent after the whole prefix
-    from vinci_cli.doodles import make_doodles
+    from vinci_cli.sketch.doodles import make_doodles
 
     doodles = [d for d in make_doodles(400, np.random.default_rng(0)).sketches if len(d) >= 60]
     print(

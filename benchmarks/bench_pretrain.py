@@ -1,7 +1,7 @@
 """Pre-training speed: training sketches/s on the CPU, side by side in one run.
 
 Times full optimizer steps (augmented batch, forward, backward, clip, Adam) of
-:class:`vinci_cli.pretrain.Pretrainer` on Vinci's doodles at two model sizes — the paper's
+:class:`vinci_cli.model.pretrain.Pretrainer` on Vinci's doodles at two model sizes — the paper's
 (enc 256, dec 512, z 128, batch 100) and the embedded default's (enc 128, dec 256, z 64) —
 and, at the paper's size, with plain random batches (``length_pool=1``, every batch padded
 to N_max) against the default length-pooled batches.
@@ -17,9 +17,9 @@ import time
 import numpy as np
 import torch
 
-from vinci_cli.doodles import make_doodles
-from vinci_cli.pretrain import PretrainConfig, Pretrainer, Splits, load_data
-from vinci_cli.sketch_rnn import SketchRNNConfig
+from vinci_cli.model.pretrain import PretrainConfig, Pretrainer, Splits, load_data
+from vinci_cli.model.sketch_rnn import SketchRNNConfig
+from vinci_cli.sketch.doodles import make_doodles
 
 SIZES = {
     "paper (enc 256, dec 512, z 128)": SketchRNNConfig(),

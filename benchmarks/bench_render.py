@@ -19,8 +19,9 @@ from pathlib import Path
 
 from PIL import Image
 
-from vinci_cli import data, render
-from vinci_cli.shapes import seed_shape, seed_shape_names
+from vinci_cli.sketch import formats as data
+from vinci_cli.sketch import render
+from vinci_cli.sketch.shapes import seed_shape, seed_shape_names
 
 SHARED = Path(os.environ.get("VINCI_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 SHEEP = SHARED / "data" / "sketch-rnn" / "aaron_sheep.npz"

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vinci_cli.sketch_rnn import IncrementalScorer, ScoringBank, SketchRNN, sample, sketch_nll
-from vinci_cli.sketch_rnn_js import read_gen_json
+from vinci_cli.model.sketch_rnn import IncrementalScorer, ScoringBank, SketchRNN, sample, sketch_nll
+from vinci_cli.model.sketch_rnn_js import read_gen_json
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODELS = ROOT.parent / "shared" / "models" / "sketch-rnn-js"

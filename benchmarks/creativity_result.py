@@ -60,8 +60,8 @@ def table(doc: dict) -> str:
 def grids(doc: dict, out: Path, items: tuple[str, ...]) -> list[Path]:
     import numpy as np
 
-    from vinci_cli.data import SketchRecord
-    from vinci_cli.render import write_sketches
+    from vinci_cli.sketch.formats import SketchRecord
+    from vinci_cli.sketch.render import write_sketches
 
     written = []
     for s in doc["subjects"]:
@@ -114,7 +114,10 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from vinci_cli import classify, store, torrance, trainer
+    from vinci_cli.creativity import bank as classify
+    from vinci_cli.creativity import torrance
+    from vinci_cli.model import store
+    from vinci_cli.rl import trainer
 
     out = Path(args.out)
     run_dir = out / "agent"

@@ -1,6 +1,6 @@
 """The paper's two experiments, reproduced: DDPG on `pixels` and on `black-pixels`.
 
-For each reward and seed this trains a run (``vinci_cli.trainer.train``, the same code as
+For each reward and seed this trains a run (``vinci_cli.rl.trainer.train``, the same code as
 ``vinci train``) and reports the final-episode reward, the first episode whose final reward
 reaches 0.9, the greedy target-actor evaluation and what the learned sketch is (bounding box,
 ink, orientation). The bar (issue #4): at least 4 of 5 seeds reach ≥ 0.9 within the episode
@@ -8,7 +8,7 @@ budget (pixels 20, black-pixels 100) and the greedy evaluation is ≥ 0.9 too.
 
 Writes, under ``--out`` (default ``docs/img``): ``paper-<reward>-curves.png`` (final reward per
 episode, one line per seed; the paper's figures 7b/8b) and ``paper-<reward>-sketches.png`` (each
-seed's greedy sketch drawn by ``vinci_cli.render``; figures 7a/8a),
+seed's greedy sketch drawn by ``vinci_cli.sketch.render``; figures 7a/8a),
 ``paper-<reward>-canvas.png`` (the same episodes as the env's canvas, i.e. the ink the reward
 counted), plus ``--json`` results. Runs go under ``--runs``. Each experiment starts from
 ``configs/paper-<reward>.toml`` where there is one (``black-pixels``: a stronger offset
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from vinci_cli import fileio
-from vinci_cli.trainer import (
+from vinci_cli.rl.trainer import (
     TrainConfig,
     load_agent,
     load_toml_config,
@@ -46,7 +46,7 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 def describe(strokes: np.ndarray) -> dict[str, Any]:
     """What a stroke-3 sketch is: ink bbox, ink pixels, pen-down rows, a shape word."""
-    from vinci_cli.rewards.sketch import Sketch
+    from vinci_cli.sketch.view import Sketch
 
     sk = Sketch.from_strokes(strokes)
     ink = int(sk.ink_pixels)
@@ -172,7 +172,7 @@ def main() -> None:
             print(json.dumps(row), flush=True)
         args.out.mkdir(parents=True, exist_ok=True)
         plot_curves(args.out / f"paper-{reward}-curves.png", reward, curves, budget)
-        from vinci_cli.render import write_sketches
+        from vinci_cli.sketch.render import write_sketches
 
         write_sketches(args.out / f"paper-{reward}-sketches.png", sketches)
         fileio.write_bytes(args.out / f"paper-{reward}-canvas.png", canvas_grid(canvases))

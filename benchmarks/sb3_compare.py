@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vinci_cli.ddpg import noise_sigma_at, noise_sigmas
-from vinci_cli.trainer import (
+from vinci_cli.rl.ddpg import noise_sigma_at, noise_sigmas
+from vinci_cli.rl.trainer import (
     ENV_ID,
     TrainConfig,
     load_toml_config,
@@ -95,7 +95,7 @@ def run_vinci(reward: str, episodes: int, seed: int, env_options: dict, runs: Pa
     t0 = time.perf_counter()
     s = train(cfg, run_dir)
     wall = time.perf_counter() - t0
-    from vinci_cli.trainer import load_agent
+    from vinci_cli.rl.trainer import load_agent
 
     n_params = sum(p.numel() for p in load_agent(run_dir).ddpg.actor.parameters())
     return {"impl": "vinci", "wall_s": round(wall, 1), "episodes": s.episodes,

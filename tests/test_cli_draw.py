@@ -12,10 +12,10 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from vinci_cli import strokes as S
 from vinci_cli.cli import app
-from vinci_cli.data import SketchRecord, read_sketches, write_sketches_json
-from vinci_cli.shapes import seed_shape, seed_shape_names
+from vinci_cli.sketch import strokes as S
+from vinci_cli.sketch.formats import SketchRecord, read_sketches, write_sketches_json
+from vinci_cli.sketch.shapes import seed_shape, seed_shape_names
 
 SVG = "{http://www.w3.org/2000/svg}"
 
@@ -24,7 +24,7 @@ SVG = "{http://www.w3.org/2000/svg}"
 def _seed_alone(monkeypatch: pytest.MonkeyPatch) -> None:
     """These tests check the seed drawing itself: no embedded model continues it here
     (continuation by models and agents: tests/test_cli_draw_models.py)."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     monkeypatch.setattr(store, "default_available", lambda: False)
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from tests.conftest import SHARED_MODELS
 from vinci_cli.cli import app
-from vinci_cli.shapes import seed_shape
+from vinci_cli.sketch.shapes import seed_shape
 
 SHEEP = str(SHARED_MODELS / "sheep.gen.json")
 BIRD = str(SHARED_MODELS / "bird.gen.json")
@@ -111,7 +111,7 @@ def test_seed_file_continuation(runner: CliRunner, tmp_path: Path) -> None:
 
 def test_no_model_draws_the_seed_alone_with_a_note(runner: CliRunner, tmp_path: Path,
                                                   monkeypatch) -> None:
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     monkeypatch.setattr(store, "default_available", lambda: False)
     out = tmp_path / "out.json"
@@ -123,7 +123,7 @@ def test_no_model_draws_the_seed_alone_with_a_note(runner: CliRunner, tmp_path: 
 
 
 def test_default_model_continues_the_circle(runner: CliRunner, tmp_path: Path) -> None:
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     if not store.default_available():
         pytest.skip("the embedded default model is not in this build yet")

@@ -70,7 +70,7 @@ def test_train_then_evaluate(runner: CliRunner, tmp_path: Path, config_file: Pat
 
 def test_resume_and_interrupt_message(runner: CliRunner, tmp_path: Path,
                                       config_file: Path, monkeypatch) -> None:
-    from vinci_cli import trainer
+    from vinci_cli.rl import trainer
 
     run = tmp_path / "run"
     real = trainer.train
@@ -128,7 +128,7 @@ def test_env_opt(runner: CliRunner, tmp_path: Path, config_file: Path) -> None:
     assert {k: env[k] for k in ("end_action", "min_strokes", "encoder")} == {
         "end_action": "pen", "min_strokes": 3, "encoder": "none"}
     toml_table = tomllib.loads(config_file.read_text()).get("env_options", {})
-    from vinci_cli.env import SketchEnvConfig
+    from vinci_cli.rl.env import SketchEnvConfig
 
     for key in set(toml_table) - {"end_action", "min_strokes", "encoder"}:
         assert env[key] == getattr(SketchEnvConfig(), key)

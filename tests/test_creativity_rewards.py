@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import SHARED_MODELS
+from vinci_cli.creativity import rewards as CR
 from vinci_cli.errors import InputError
-from vinci_cli.rewards import creativity as CR
 
 BANK = ",".join(str(SHARED_MODELS / f"{c}.gen.json") for c in ("sheep", "bird", "rabbit"))
 REF = str(SHARED_MODELS / "sheep.gen.json")
@@ -67,9 +67,9 @@ def drawings() -> dict[str, np.ndarray]:
         pytest.skip(f"needs the shared models at {SHARED_MODELS}")
     import torch
 
-    from vinci_cli import store
-    from vinci_cli.shapes import seed_shape
-    from vinci_cli.sketch_rnn import sample
+    from vinci_cli.model import store
+    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.sketch.shapes import seed_shape
 
     circle = seed_shape("circle")
     out = {"circle": circle}
@@ -172,7 +172,7 @@ def test_novelty_is_gated_and_creative_ranks_the_hand_picked_drawings(drawings) 
 @pytest.mark.shared
 @needs_models
 def test_torrance_reward_scores_a_response_to_an_item(drawings) -> None:
-    from vinci_cli import torrance
+    from vinci_cli.creativity import torrance
 
     egg = torrance.find_item("construction").seed
     reward = _load("torrance", reference=REF, population=4, item="construction")

@@ -1,4 +1,4 @@
-"""Data readers and writers (vinci_cli.data): real files in ../shared and every bad input."""
+"""Data readers and writers (sketch.formats): real files in ../shared and every bad input."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vinci_cli import data
-from vinci_cli import strokes as S
 from vinci_cli.errors import DataFormatError
-from vinci_cli.render import render_svg
-from vinci_cli.shapes import seed_shape
+from vinci_cli.sketch import formats as data
+from vinci_cli.sketch import strokes as S
+from vinci_cli.sketch.render import render_svg
+from vinci_cli.sketch.shapes import seed_shape
 
 SPLITS = {
     "aaron_sheep.npz": (7400, 300, 300),

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from vinci_cli.ddpg import (
+from vinci_cli.errors import InputError
+from vinci_cli.rl.ddpg import (
     Actor,
     Batch,
     Critic,
@@ -20,7 +21,6 @@ from vinci_cli.ddpg import (
     soft_update,
     td_target,
 )
-from vinci_cli.errors import InputError
 
 TINY = DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, learning_starts=0)
 OBS = 12  # z of 7 ⊕ stroke of 5
@@ -240,7 +240,7 @@ def test_flop_count_at_paper_sizes() -> None:
 
 
 def _tiny_sketch_rnn(**kw):
-    from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+    from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 
     cfg = SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=16, z_size=7, num_mixture=3,
                           scale_factor=25.0, **kw)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vinci_cli import strokes as S
-from vinci_cli.doodles import CLASSES, doodle_dataset, make_doodles
+from vinci_cli.sketch import strokes as S
+from vinci_cli.sketch.doodles import CLASSES, doodle_dataset, make_doodles
 
 
 def test_at_least_eight_classes() -> None:
@@ -68,7 +68,7 @@ def test_dataset_has_npz_structure(tmp_path) -> None:
         assert all(x.dtype == np.int16 and x.shape[1] == 3 for x in d[split])
         assert d[f"{split}_labels"].shape == (n,)
     # Round trip through the sketch-rnn .npz reader.
-    from vinci_cli.data import load_npz
+    from vinci_cli.sketch.formats import load_npz
 
     np.savez(tmp_path / "d.npz", train=d["train"], valid=d["valid"], test=d["test"])
     back = load_npz(tmp_path / "d.npz")

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import vinci_cli  # noqa: F401  (registers vinci/Sketch-v0)
-from vinci_cli.env import SketchEnv, SketchEnvConfig
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, PluginError
-from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.rl.env import SketchEnv, SketchEnvConfig
 
 DRAW = np.array([0.5, -1.0, 1.0, 0.0, 0.0], dtype=np.float32)  # p1: pen stays down
 LIFT = np.array([0.2, 0.2, 0.0, 1.0, 0.0], dtype=np.float32)  # p2
@@ -237,7 +237,7 @@ def test_config_errors_and_missing_model(model, monkeypatch, kind):
         SketchEnvConfig(max_offset=0)
     with pytest.raises(InputError, match="unknown reward"):
         make(model, reward="no-such-reward")
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     def missing(spec, device="cpu"):
         raise kind(f"model {spec!r}: not found")
@@ -325,7 +325,7 @@ def test_encoder_fast_path_and_fallback_match_model_encode(model, layer_norm):
 
 
 def test_make_with_the_embedded_default_model():
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     if not store.default_available():
         pytest.skip("the embedded default Sketch-RNN is not built into this checkout yet")

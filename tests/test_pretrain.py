@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from vinci_cli import pretrain as P
-from vinci_cli import strokes as S
 from vinci_cli.cli import app
-from vinci_cli.doodles import make_doodles
-from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.model import pretrain as P
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.sketch import strokes as S
+from vinci_cli.sketch.doodles import make_doodles
 
 TINY = SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=16, z_size=4, num_mixture=3, max_seq_len=120)
-ASSET = Path(__file__).resolve().parents[1] / "vinci_cli" / "assets" / "default"
+ASSET = Path(__file__).resolve().parents[1] / "vinci_cli" / "model" / "assets" / "default"
 
 
 @pytest.fixture(scope="module")
@@ -394,7 +394,7 @@ def test_embedded_default_loads_and_is_small() -> None:
     c = model.config
     assert c.conditional and model.encoder is not None, "a full VAE: the env needs the encoder"
     assert c.scale_factor > 1
-    from vinci_cli.store import load_model
+    from vinci_cli.model.store import load_model
 
     default = load_model("default")
     assert default.config == c

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image, ImageDraw
 
-from vinci_cli.raster import (
+from vinci_cli.sketch.raster import (
     INK,
     PEN_DOWN,
     PEN_END,
@@ -19,7 +19,7 @@ from vinci_cli.raster import (
     line_pixels,
     to_pixel,
 )
-from vinci_cli.strokes import stroke3_to_polylines, stroke3_to_stroke5
+from vinci_cli.sketch.strokes import stroke3_to_polylines, stroke3_to_stroke5
 
 coords = st.integers(-40, 40)
 
@@ -163,7 +163,7 @@ def test_downsample_keeps_thin_lines_and_the_aspect():
 @settings(max_examples=30, deadline=None)
 @given(strokes3)
 def test_python_and_numpy_segment_paths_draw_the_same_pixels(rows):
-    import vinci_cli.raster as raster
+    import vinci_cli.sketch.raster as raster
 
     s5 = stroke3_to_stroke5(np.array(rows, dtype=np.float32), end=False)
     fast = Canvas()

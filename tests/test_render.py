@@ -1,4 +1,4 @@
-"""Renderers (vinci_cli.render): pixel checks on PNG, XML checks on SVG, GIF frames, dispatch."""
+"""Renderers (sketch.render): pixel checks on PNG, XML checks on SVG, GIF frames, dispatch."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from vinci_cli import render
-from vinci_cli import strokes as S
-from vinci_cli.data import SketchRecord, read_sketches
 from vinci_cli.errors import InputError
-from vinci_cli.shapes import seed_shape, seed_shape_names
+from vinci_cli.sketch import render
+from vinci_cli.sketch import strokes as S
+from vinci_cli.sketch.formats import SketchRecord, read_sketches
+from vinci_cli.sketch.shapes import seed_shape, seed_shape_names
 
 SVG = "{http://www.w3.org/2000/svg}"
 

@@ -49,7 +49,9 @@ def report(tmp_path_factory) -> Path:
     """A small real run: two subjects, three items (one of each activity), one failure."""
     import torch
 
-    from vinci_cli import classify, store, torrance
+    from vinci_cli.creativity import bank as classify
+    from vinci_cli.creativity import torrance
+    from vinci_cli.model import store
 
     torch.set_num_threads(1)
     bank = classify.ClassBank.load(
@@ -152,9 +154,10 @@ def test_a_hand_built_report_renders_without_models(tmp_path: Path, driver) -> N
     import numpy as np
     from selenium.webdriver.common.by import By
 
-    from vinci_cli import fileio, torrance
-    from vinci_cli.report import render_html
-    from vinci_cli.strokes import concat, polylines_to_stroke3
+    from vinci_cli import fileio
+    from vinci_cli.creativity import torrance
+    from vinci_cli.creativity.report import render_html
+    from vinci_cli.sketch.strokes import concat, polylines_to_stroke3
 
     items = [torrance.find_item("construction"), torrance.find_item("completion-corner")]
     scored = []

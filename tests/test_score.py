@@ -18,7 +18,7 @@ from conftest import SHARED_DATA, SHARED_MODELS, requires_shared
 from threadpoolctl import threadpool_limits
 
 from vinci_cli.cli import app
-from vinci_cli.shapes import seed_shape
+from vinci_cli.sketch.shapes import seed_shape
 
 pytestmark = [requires_shared, pytest.mark.shared]
 

@@ -1,13 +1,13 @@
-"""Seed shapes (vinci_cli.shapes): every name, sizes, points, closedness, errors."""
+"""Seed shapes (vinci_cli.sketch.shapes): every name, sizes, points, closedness, errors."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vinci_cli import shapes
-from vinci_cli import strokes as S
 from vinci_cli.errors import InputError
+from vinci_cli.sketch import shapes
+from vinci_cli.sketch import strokes as S
 
 NAMES = shapes.seed_shape_names()
 CLOSED = {"circle", "square", "triangle", "egg"}

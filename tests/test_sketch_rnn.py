@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
-from vinci_cli.sketch_rnn import (
+from vinci_cli.model.sketch_rnn import (
     IncrementalScorer,
     Losses,
     LSTMCell,
@@ -24,7 +24,7 @@ from vinci_cli.sketch_rnn import (
     sketch_nll,
     weighted_loss,
 )
-from vinci_cli.strokes import normalise, stroke3_to_stroke5
+from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
 
 SMALL = {"enc_rnn_size": 12, "dec_rnn_size": 16, "z_size": 6, "num_mixture": 3}
 
@@ -366,7 +366,7 @@ def test_greedy_follows_the_decoder_modes_step_by_step():
 
 
 def test_seed_may_be_a_sketch_record():
-    from vinci_cli.data import SketchRecord
+    from vinci_cli.sketch.formats import SketchRecord
 
     model = make_model(conditional=False, scale_factor=15.0)
     seed = sketches(1, seed=2)[0]
@@ -484,7 +484,7 @@ def test_incremental_scorer_sums_to_sketch_nll():
 
 
 def test_sketch_nll_accepts_sketch_records_and_checks_values():
-    from vinci_cli.data import SketchRecord
+    from vinci_cli.sketch.formats import SketchRecord
 
     model = make_model(conditional=False)
     sks = sketches(2)

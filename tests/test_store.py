@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from vinci_cli import store
 from vinci_cli.cli import app
 from vinci_cli.errors import (
     InputError,
@@ -18,8 +17,9 @@ from vinci_cli.errors import (
     NotBuiltError,
     VinciError,
 )
-from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig, sketch_nll
-from vinci_cli.sketch_rnn_js import write_gen_json
+from vinci_cli.model import store
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig, sketch_nll
+from vinci_cli.model.sketch_rnn_js import write_gen_json
 
 SKETCH = np.array([[5, 3, 0], [10, -4, 0], [2, 8, 1], [-7, 1, 0], [3, 3, 1]], np.float32)
 

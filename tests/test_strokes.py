@@ -1,4 +1,4 @@
-"""Property tests of the stroke formats and stroke math (vinci_cli.strokes)."""
+"""Property tests of the stroke formats and stroke math (vinci_cli.sketch.strokes)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from vinci_cli import strokes as S
+from vinci_cli.sketch import strokes as S
 
 settings.register_profile("vinci", max_examples=60, deadline=None)
 settings.load_profile("vinci")

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from vinci_cli import torrance as T
+from vinci_cli.creativity import torrance as T
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import concat, ink_length, polylines_to_stroke3
+from vinci_cli.sketch.strokes import concat, ink_length, polylines_to_stroke3
 
 CFG = T.ScoringConfig()
 
@@ -22,7 +22,7 @@ def _open_circle() -> tuple[np.ndarray, tuple]:
 
 def _respond(seed: np.ndarray, *lines: np.ndarray) -> tuple[np.ndarray, int]:
     """The seed followed by new pen-down lines (absolute points), as one stroke-3."""
-    from vinci_cli.strokes import to_absolute
+    from vinci_cli.sketch.strokes import to_absolute
 
     end = to_absolute(seed)[-1]
     tail = polylines_to_stroke3([np.asarray(line, dtype=np.float64) for line in lines],

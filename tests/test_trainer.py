@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from vinci_cli.ddpg import DDPGConfig
 from vinci_cli.errors import InputError, PluginError
-from vinci_cli.trainer import (
+from vinci_cli.rl.ddpg import DDPGConfig
+from vinci_cli.rl.trainer import (
     METRICS_COLUMNS,
     TrainConfig,
     load_agent,
@@ -143,7 +143,7 @@ def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path: Path)
 
 
 def test_replay_buffer_state_round_trips_and_shrinks_to_a_smaller_capacity() -> None:
-    from vinci_cli.ddpg import ReplayBuffer
+    from vinci_cli.rl.ddpg import ReplayBuffer
 
     buf = ReplayBuffer(5, 2, 5, np.random.default_rng(0), 2)
     for i in range(7):  # wraps: holds transitions 2..6, pos 2
@@ -199,7 +199,7 @@ def test_refuses_to_overwrite_a_run(tmp_path: Path) -> None:
 
 
 def test_load_agent_rollout_and_obs_mismatch(tmp_path: Path) -> None:
-    from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+    from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 
     train(TINY, tmp_path / "run")
     agent = load_agent(tmp_path / "run")
@@ -245,8 +245,8 @@ def test_toml_config_and_precedence(tmp_path: Path) -> None:
 
 
 def test_noise_decays_to_the_final_sigma() -> None:
-    from vinci_cli.ddpg import noise_sigma_at as _noise_sigma
-    from vinci_cli.ddpg import noise_sigmas
+    from vinci_cli.rl.ddpg import noise_sigma_at as _noise_sigma
+    from vinci_cli.rl.ddpg import noise_sigmas
 
     cfg = DDPGConfig(noise_sigma=0.2, noise_final_sigma=0.0)
     assert _noise_sigma(cfg, 0, 11) == pytest.approx(0.2)
@@ -265,7 +265,7 @@ def test_noise_decays_to_the_final_sigma() -> None:
 
 
 def test_actor_init_from_a_model_dir(tmp_path: Path) -> None:
-    from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+    from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 
     model_dir = tmp_path / "model"
     SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=16, z_size=4, num_mixture=3,
@@ -275,7 +275,7 @@ def test_actor_init_from_a_model_dir(tmp_path: Path) -> None:
         dec_rnn_size=16, num_mixture=3, batch_size=8, learning_starts=100,
         actor_init=str(model_dir))})
     train(ok, tmp_path / "run")  # no update happens (learning_starts > steps)
-    from vinci_cli.store import load_model
+    from vinci_cli.model.store import load_model
 
     model = load_model(str(model_dir))
     actor = load_agent(tmp_path / "run").ddpg.actor
@@ -288,8 +288,8 @@ def test_actor_init_from_a_model_dir(tmp_path: Path) -> None:
 
 
 def test_episodes_start_from_seed_shapes(tmp_path: Path, monkeypatch) -> None:
-    from vinci_cli import trainer
-    from vinci_cli.shapes import seed_shape
+    from vinci_cli.rl import trainer
+    from vinci_cli.sketch.shapes import seed_shape
 
     cfg = TrainConfig(**{**TINY.__dict__, "episodes": 3, "seed_shapes": ("circle", "square")})
     np.testing.assert_array_equal(cfg.episode_seed_strokes(3), seed_shape("square"))

@@ -12,7 +12,7 @@ def register_envs() -> None:
     except ImportError:  # pragma: no cover - gymnasium is a hard dependency
         return
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="vinci_cli.env:SketchEnv")
+        gymnasium.register(id=ENV_ID, entry_point="vinci_cli.rl.env:SketchEnv")
 
 
 register_envs()

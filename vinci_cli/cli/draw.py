@@ -16,10 +16,10 @@ from typing import Annotated, Any
 import typer
 
 from vinci_cli.cli.common import console, err_console
-from vinci_cli.data import SketchRecord, read_seed_file
 from vinci_cli.errors import InputError
-from vinci_cli.render import check_output_path, make_style, write_sketches
-from vinci_cli.shapes import seed_shape
+from vinci_cli.sketch.formats import SketchRecord, read_seed_file
+from vinci_cli.sketch.render import check_output_path, make_style, write_sketches
+from vinci_cli.sketch.shapes import seed_shape
 
 
 def read_seed(shape: str | None, seed_file: Path | None, size: float | None,
@@ -51,7 +51,8 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
              max_len: int | None = None) -> list[SketchRecord]:
     """``n`` continuations of ``seed``: by ``models`` (round robin), an ``agent``, the embedded
     default model, or — without any model — the seed alone (a note says so on stderr)."""
-    from vinci_cli import store, torrance
+    from vinci_cli.creativity import torrance
+    from vinci_cli.model import store
     from vinci_cli.seeding import make_rng
 
     if not len(seed.strokes):

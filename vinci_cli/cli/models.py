@@ -33,7 +33,7 @@ def import_cmd(
     force: Annotated[bool, typer.Option("--force", help="Replace an entry of that name.")] = False,
 ) -> None:
     """Import a sketch-rnn-js .gen.json decoder into the store (Vinci's own format)."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     info = store.import_model(file, name=name, overwrite=force)
     console.print(
@@ -48,7 +48,7 @@ def list_cmd(
     ] = False,
 ) -> None:
     """List the models in the store (and the embedded default, when it is built in)."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     infos = store.list_models()
     if as_json:
@@ -83,7 +83,7 @@ def show_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Show one model's configuration and provenance."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     info = store.model_info(name)
     model = store.load_model(name)
@@ -116,7 +116,7 @@ def pull_cmd(
     """Download a public sketch-rnn-js model into the store."""
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     kwargs = {} if url_base is None else {"url_base": url_base}
     with Progress(
@@ -142,7 +142,7 @@ def export_cmd(
     output: Annotated[Path, typer.Option("--output", "-o", help="The .gen.json file to write.")],
 ) -> None:
     """Export an unconditional LSTM decoder to the sketch-rnn-js .gen.json format."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     path = store.export(name, output)
     console.print(f"exported {name} to {path}", markup=False)

@@ -136,9 +136,9 @@ def register(app: typer.Typer) -> None:
         ] = False,
     ) -> None:
         """Pre-train a Sketch-RNN (Ha & Eck 2017) and checkpoint it into --out."""
-        from vinci_cli import pretrain as engine
         from vinci_cli.device import resolve_device
-        from vinci_cli.sketch_rnn import SketchRNNConfig
+        from vinci_cli.model import pretrain as engine
+        from vinci_cli.model.sketch_rnn import SketchRNNConfig
 
         values = dict(locals())
         model_over = _given(values, _MODEL_OPTIONS)

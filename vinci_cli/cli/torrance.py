@@ -13,7 +13,7 @@ from vinci_cli.cli.common import console, err_console, step_progress
 def _list_items(form: str | None) -> None:
     from rich.table import Table
 
-    from vinci_cli import torrance
+    from vinci_cli.creativity import torrance
 
     forms = [form.upper()] if form else list(torrance.FORMS)
     seen = set()
@@ -114,8 +114,10 @@ def register(app: typer.Typer) -> None:
         ] = False,
     ) -> None:
         """Run the Torrance-style battery on models and agents and write a scored report."""
-        from vinci_cli import classify, store, torrance
+        from vinci_cli.creativity import bank as classify
+        from vinci_cli.creativity import torrance
         from vinci_cli.errors import InputError, VinciError
+        from vinci_cli.model import store
 
         if list_:
             if form is not None and form.upper() not in torrance.FORMS:

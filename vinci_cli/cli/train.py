@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
             "its total).")] = None,
     ) -> None:
         """Train a DDPG sketching agent on a reward (the paper's experiments)."""
-        from vinci_cli import trainer
+        from vinci_cli.rl import trainer
 
         ddpg_opts = dict(actor_lr=actor_lr, critic_lr=critic_lr, batch_size=batch_size, tau=tau,
                          gamma=gamma, noise=noise, noise_sigma=noise_sigma,
@@ -164,7 +164,7 @@ def register(app: typer.Typer) -> None:
                           ] = DeviceChoice.cpu,
     ) -> None:
         """Run a trained agent's greedy target actor and report its rewards."""
-        from vinci_cli import trainer
+        from vinci_cli.rl import trainer
 
         agent = trainer.load_agent(run_dir, device=device.value)
         env = agent.make_env()

@@ -15,7 +15,7 @@ from vinci_cli.rewards.registry import (
     reward_info,
     reward_names,
 )
-from vinci_cli.rewards.sketch import Sketch, StrokeLog
+from vinci_cli.sketch.view import Sketch, StrokeLog
 
 __all__ = [
     "GROUP",

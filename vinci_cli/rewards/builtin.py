@@ -7,7 +7,7 @@ They are registered in the root ``pyproject.toml`` under the entry-point group
 
 from __future__ import annotations
 
-from vinci_cli.rewards.sketch import Sketch
+from vinci_cli.sketch.view import Sketch
 
 EMPTY_REWARD = -1.0
 """What both rewards give a sketch with no ink yet: nothing rendered is the worst case."""

@@ -36,7 +36,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from vinci_cli.errors import InputError, PluginError
-from vinci_cli.rewards.sketch import Sketch
+from vinci_cli.sketch.view import Sketch
 
 GROUP = "vinci.rewards"
 

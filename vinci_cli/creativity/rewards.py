@@ -3,7 +3,7 @@
 ``recognizable``, ``novelty``, ``creative`` and ``torrance`` (docs/creativity.md gives every
 rule and what each costs per call). All four are incremental: the sketch of an episode grows
 by a row per step, so each keeps the decoder states of the prefix it has read
-(:class:`vinci_cli.classify.IncrementalScorer`) and feeds only the new rows; ``reset()``
+(:class:`vinci_cli.creativity.bank.IncrementalScorer`) and feeds only the new rows; ``reset()``
 (called by the environment at each episode start) drops them. All return values in
 [-1, 1] and expose their parts as ``last_components``.
 """
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from vinci_cli import classify
+from vinci_cli.creativity import bank as classify
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import as_stroke3, concat, ink_length
+from vinci_cli.sketch.strokes import as_stroke3, concat, ink_length
 
 EMPTY = -1.0
 """What every creativity reward gives a sketch with (almost) nothing drawn after its seed."""
@@ -91,7 +91,7 @@ def _bank(spec: str, beta: float | None, min_margin: float | None,
 
 @lru_cache(maxsize=8)
 def _reference(spec: str) -> Any:
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     return store.load_model(spec)
 
@@ -99,8 +99,8 @@ def _reference(spec: str) -> Any:
 @lru_cache(maxsize=32)
 def _reference_norms(spec: str, samples: int, seed: int) -> tuple[float, float]:
     """Mean and std of the reference model's per-step NLL on its own samples (τ = 1)."""
+    from vinci_cli.model.sketch_rnn import sample
     from vinci_cli.seeding import torch_generator
-    from vinci_cli.sketch_rnn import sample
 
     model = _reference(spec)
     drawn = sample(model, samples, temperature=1.0, generator=torch_generator(seed))
@@ -324,7 +324,7 @@ class Torrance:
         min_ink: float = MIN_INK,
     ) -> None:
         self.min_ink = _check_min_ink(min_ink)
-        from vinci_cli import torrance
+        from vinci_cli.creativity import torrance
 
         if population < 2:
             raise InputError(f"--reward-opt population={population}: must be at least 2")
@@ -344,7 +344,7 @@ class Torrance:
         self.surprise.reset()
 
     def __call__(self, sketch: Any) -> float:
-        from vinci_cli import torrance as T
+        from vinci_cli.creativity import torrance as T
 
         s3, n_seed = _stroke3(sketch)
         if added_ink(s3, n_seed) < self.min_ink:
@@ -372,7 +372,7 @@ class _PopNorms:
 
 def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict:
     """One response's Torrance measures (a population of one subject: it is a new class)."""
-    from vinci_cli import torrance as T
+    from vinci_cli.creativity import torrance as T
 
     final = bank.prefix_verdicts(steps, [len(s3)])[0]
     valid = bool(T.builds_on_seed(s3, n_seed, cfg).ok and final.recognised)
@@ -396,9 +396,9 @@ def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict
 def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, temperature,
                 seed):
     """Class shares and norms of ``n`` responses the reference model draws on the item."""
-    from vinci_cli import torrance as T
+    from vinci_cli.creativity import torrance as T
+    from vinci_cli.model.sketch_rnn import sample
     from vinci_cli.seeding import torch_generator
-    from vinci_cli.sketch_rnn import sample
 
     item = T.find_item(item_name)
     bank = _bank(bank_spec, beta, min_margin, max_nll)

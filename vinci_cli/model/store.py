@@ -1,7 +1,7 @@
 """The model store: ``$VINCI_HOME/models/<name>/`` plus the embedded default model.
 
 Each entry is a directory in Vinci's own format (``model.safetensors`` + ``config.json``,
-see :meth:`vinci_cli.sketch_rnn.SketchRNN.save`). ``$VINCI_HOME`` defaults to the per-user
+see :meth:`vinci_cli.model.sketch_rnn.SketchRNN.save`). ``$VINCI_HOME`` defaults to the per-user
 data directory (``platformdirs.user_data_dir("vinci")``). Entries are written to a hidden
 temp directory first and renamed into place, so a failed import leaves nothing behind.
 """
@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, VinciError
-from vinci_cli.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
-from vinci_cli.sketch_rnn_js import read_gen_json, write_gen_json
+from vinci_cli.model.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
+from vinci_cli.model.sketch_rnn_js import read_gen_json, write_gen_json
 
 HOME_ENV = "VINCI_HOME"
 DEFAULT_NAME = "default"

@@ -4,7 +4,7 @@ Every shape is a pure, deterministic function of ``size`` (pixels across, about 
 a Quick, Draw! sketch) and ``points`` (how finely the lines are sampled). Coordinates follow
 the image convention: ``x`` grows to the right, ``y`` grows *down*. The shape is centred on
 the origin; its first row is the pen-up move from the origin to the shape's first point (the
-pen starts up, see :mod:`vinci_cli.strokes`), and every pen-down run ends with ``lift = 1``.
+pen starts up, see :mod:`vinci_cli.sketch.strokes`), and every pen-down run ends with ``lift = 1``.
 
 Besides the basic figures, the ``fragment-*`` shapes are open line fragments in the spirit of
 the "incomplete figures" activity of the Torrance Tests of Creative Thinking (Figural): each
@@ -23,7 +23,7 @@ from types import MappingProxyType
 import numpy as np
 
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import FloatArray, polylines_to_stroke3
+from vinci_cli.sketch.strokes import FloatArray, polylines_to_stroke3
 
 DEFAULT_SIZE = 100.0
 """Pixels across: Quick, Draw! simplified drawings span about 0–255, sketch-rnn crops ~100."""

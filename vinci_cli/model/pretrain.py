@@ -1,7 +1,7 @@
 """Sketch-RNN pre-training (Ha & Eck 2017, §3.3; magenta's ``sketch_rnn_train.py``).
 
 Data are stroke-3 pixel sketches (a sketch-rnn ``.npz``, a Quick, Draw! ``.ndjson`` or
-Vinci's own doodles, :mod:`vinci_cli.doodles`). As in magenta's ``DataLoader``: sketches
+Vinci's own doodles, :mod:`vinci_cli.sketch.doodles`). As in magenta's ``DataLoader``: sketches
 longer than ``max_seq_len`` rows are dropped, offsets are clipped to ±``offset_limit``
 pixels and divided by the training set's scale factor (the std of its offsets, stored in
 the model config as ``scale_factor``); every batch is augmented (a random x/y scale and
@@ -37,10 +37,10 @@ import torch
 from numpy.typing import NDArray
 
 from vinci_cli import fileio
-from vinci_cli import strokes as S
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
+from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
 from vinci_cli.seeding import torch_generator
-from vinci_cli.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
+from vinci_cli.sketch import strokes as S
 
 TRAINER_FILE = "trainer.pt"
 SETTINGS_FILE = "pretrain.json"
@@ -187,7 +187,7 @@ def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
     cfg = cfg or PretrainConfig()
     text = str(spec)
     if text == SHAPES:
-        from vinci_cli.doodles import doodle_dataset
+        from vinci_cli.sketch.doodles import doodle_dataset
 
         d = doodle_dataset(*cfg.doodle_counts, seed=cfg.seed)
         return Splits(
@@ -195,7 +195,7 @@ def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
         )
     path = Path(text)
     suffix = path.suffix.lower()
-    from vinci_cli import data as vdata
+    from vinci_cli.sketch import formats as vdata
 
     if suffix == ".npz":
         splits = vdata.load_npz(path)
@@ -457,7 +457,7 @@ def evaluate(
     if not model.config.conditional:
         result["loss"] = result["recon"]
     if pixels is not None:
-        from vinci_cli.sketch_rnn import sketch_nll
+        from vinci_cli.model.sketch_rnn import sketch_nll
 
         result["nll"] = float(np.mean(sketch_nll(model, list(pixels))))
     model.train(was_training)

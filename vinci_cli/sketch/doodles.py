@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from vinci_cli import strokes as S
+from vinci_cli.sketch import strokes as S
 
 Poly = NDArray[np.float64]
 Builder = Callable[[np.random.Generator], list[Poly]]

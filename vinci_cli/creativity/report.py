@@ -2,7 +2,7 @@
 
 One self-contained page: inline CSS, every response as inline SVG (the seed in its own
 colour), no scripts, fonts or images from anywhere else, so it opens offline. It is built
-from the ``scores.json`` document alone (:func:`vinci_cli.torrance.run_battery`).
+from the ``scores.json`` document alone (:func:`vinci_cli.creativity.torrance.run_battery`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from vinci_cli.data import SketchRecord
-from vinci_cli.render import make_style, render_svg
+from vinci_cli.sketch.formats import SketchRecord
+from vinci_cli.sketch.render import make_style, render_svg
 
 SUMMARY_ROWS: tuple[tuple[str, str, str, bool | None], ...] = (
     # key, label, format, higher is better (None: not a score, never highlighted)

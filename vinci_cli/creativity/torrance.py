@@ -8,12 +8,12 @@ Figural (Torrance 1966/2008):
 3. *repeated figures* — a page of circles (Form B) or pairs of parallel lines (Form A),
    each to be turned into a different object.
 
-Each item's seed is a built-in shape (:mod:`vinci_cli.shapes`), the same every time. A
+Each item's seed is a built-in shape (:mod:`vinci_cli.sketch.shapes`), the same every time. A
 subject (a Sketch-RNN model or a trained agent) gives ``N`` responses per item: stroke-3
 drawings whose first ``n_seed`` rows are the seed.
 
 The scoring functions below are pure (numbers in, numbers out, inputs never mutated); the
-class bank's verdicts come from :mod:`vinci_cli.classify`.
+class bank's verdicts come from :mod:`vinci_cli.creativity.bank`.
 """
 
 from __future__ import annotations
@@ -29,13 +29,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vinci_cli.errors import InputError
-from vinci_cli.shapes import seed_shape
-from vinci_cli.strokes import as_stroke3, ink_length, stroke3_to_polylines, to_absolute
+from vinci_cli.sketch.shapes import seed_shape
+from vinci_cli.sketch.strokes import as_stroke3, ink_length, stroke3_to_polylines, to_absolute
 
 if TYPE_CHECKING:
     import torch
 
-    from vinci_cli.classify import ClassBank
+    from vinci_cli.creativity.bank import ClassBank
 
 ACTIVITIES = ("construction", "completion", "repeated")
 FORMS = ("A", "B")
@@ -81,7 +81,7 @@ class Item(NamedTuple):
     activity: str
     """``construction``, ``completion`` or ``repeated``."""
     shape: str
-    """The seed shape's name in :mod:`vinci_cli.shapes`."""
+    """The seed shape's name in :mod:`vinci_cli.sketch.shapes`."""
     description: str
     seed: NDArray[np.float32]
     """The seed as stroke-3 pixels."""
@@ -618,13 +618,13 @@ class Responder:
         self.subject = subject
         self.max_len = max_len
         if subject.kind == "model":
-            from vinci_cli import store
+            from vinci_cli.model import store
 
             self.model = store.load_model(subject.spec)
             self.agent = None
         elif subject.kind == "agent":
-            from vinci_cli import trainer
             from vinci_cli.errors import VinciError
+            from vinci_cli.rl import trainer
 
             self.agent = trainer.load_agent(subject.spec)
             self.model = None
@@ -658,7 +658,7 @@ class Responder:
         seed_strokes = as_stroke3(seed_strokes)
 
         if self.model is not None:
-            from vinci_cli.sketch_rnn import sample
+            from vinci_cli.model.sketch_rnn import sample
 
             assert self.subject.temperature is not None
             gen = torch_generator(seed)
@@ -723,10 +723,10 @@ def score_responses(
     """Classify and score every response (no population statistics yet).
 
     ``responses[(subject, item)]`` are stroke-3 drawings whose first rows are the item's
-    seed; ``bank`` a :class:`vinci_cli.classify.ClassBank`; ``reference`` a model for the
+    seed; ``bank`` a :class:`vinci_cli.creativity.bank.ClassBank`; ``reference`` a model for the
     surprise term (None: no surprise).
     """
-    from vinci_cli.classify import conditional_nll, step_nlls_many
+    from vinci_cli.creativity.bank import conditional_nll, step_nlls_many
 
     keys = [(s, i, k) for (s, i), rs in responses.items() for k in range(len(rs))]
     sketches = [as_stroke3(responses[(s, i)][k]) for s, i, k in keys]
@@ -978,7 +978,7 @@ def run_battery(
     from pathlib import Path
 
     from vinci_cli import __version__, fileio
-    from vinci_cli import report as report_mod
+    from vinci_cli.creativity import report as report_mod
 
     run = run or RunConfig()
     scoring = scoring or ScoringConfig()
@@ -1054,8 +1054,8 @@ def run_battery(
     }
     pictures = out / "responses"
     for row in doc["responses"]:
-        from vinci_cli.data import SketchRecord
-        from vinci_cli.render import write_sketches
+        from vinci_cli.sketch.formats import SketchRecord
+        from vinci_cli.sketch.render import write_sketches
 
         rec = SketchRecord(np.asarray(row["strokes"], dtype=np.float32), row["n_seed"])
         row["svg"] = f"responses/{row['id']}.svg"

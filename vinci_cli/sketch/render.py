@@ -3,7 +3,7 @@
 Every renderer takes stroke-3 in pixels (``y`` grows down) and fits the drawing's bounding
 box into its canvas (a square of ``style.size`` pixels for PNG/GIF cells; the drawing's own
 aspect ratio for a single SVG), leaving ``style.border`` pixels of blank margin. The first
-``n_seed`` rows of a :class:`~vinci_cli.data.SketchRecord` are the seed and are drawn in
+``n_seed`` rows of a :class:`~vinci_cli.sketch.formats.SketchRecord` are the seed and are drawn in
 ``style.seed_color``; the continuation in ``style.color`` (``plain=True`` draws everything in
 ``color`` on ``background``).
 
@@ -27,9 +27,9 @@ import svgwrite
 from PIL import Image, ImageColor, ImageDraw, ImageFont
 
 from vinci_cli import fileio
-from vinci_cli.data import SketchRecord, write_sketches_json
 from vinci_cli.errors import InputError
-from vinci_cli.strokes import BBox, as_stroke3, bbox, points_bbox, to_absolute
+from vinci_cli.sketch.formats import SketchRecord, write_sketches_json
+from vinci_cli.sketch.strokes import BBox, as_stroke3, bbox, points_bbox, to_absolute
 
 OUTPUT_SUFFIXES = (".svg", ".png", ".gif", ".json")
 """The output formats :func:`write_sketches` knows, by file suffix."""

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_bytes, write_json
-from vinci_cli.strokes import as_stroke3, check_finite, normalise, stroke3_to_stroke5
+from vinci_cli.sketch.strokes import as_stroke3, check_finite, normalise, stroke3_to_stroke5
 
 FORMAT_NAME = "vinci-sketch-rnn"
 FORMAT_VERSION = 1

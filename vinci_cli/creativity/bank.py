@@ -29,7 +29,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from vinci_cli.errors import InputError, ModelNotFoundError
-from vinci_cli.strokes import as_stroke3, check_finite
+from vinci_cli.sketch.strokes import as_stroke3, check_finite
 
 GEN_SUFFIX = ".gen.json"
 
@@ -143,15 +143,15 @@ def target_margin(probs: ArrayLike, target: int) -> float:
 
 def stacked(models: Sequence[torch.nn.Module]) -> Any:
     """Sketch-RNN's stacked scoring bank (float32; models of one shape run as one bmm)."""
-    from vinci_cli.sketch_rnn import ScoringBank
+    from vinci_cli.model.sketch_rnn import ScoringBank
 
     return ScoringBank(list(models), dtype=torch.float32)
 
 
 def _scorer(models: Any, batch: int) -> Any:
     """Sketch-RNN's incremental scorer over ``models`` (a list or a stacked bank)."""
-    from vinci_cli.sketch_rnn import IncrementalScorer as _Inc
-    from vinci_cli.sketch_rnn import ScoringBank
+    from vinci_cli.model.sketch_rnn import IncrementalScorer as _Inc
+    from vinci_cli.model.sketch_rnn import ScoringBank
 
     bank = models if isinstance(models, ScoringBank) else stacked(models)
     return _Inc(bank, batch=batch)
@@ -165,7 +165,7 @@ def step_nlls_many(
     One stacked decoder step per time step for all models and a batch of sketches;
     ``prefix_nll(result[m][i])`` is ``sketch_nll(models, sketches)[m, i]`` (float32 maths).
     """
-    from vinci_cli.sketch_rnn import ScoringBank
+    from vinci_cli.model.sketch_rnn import ScoringBank
 
     models = models if isinstance(models, ScoringBank) else stacked(models)
     sk = [check_finite(as_stroke3(s)) for s in sketches]
@@ -202,7 +202,7 @@ def step_nlls(model: torch.nn.Module, sketches: Sequence[ArrayLike]) -> list[Ste
 
 def load_one(spec: str | Path) -> tuple[str, torch.nn.Module]:
     """Load one model (store name, ``default``, directory or ``.gen.json``) and its name."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     model = store.load_model(str(spec))
     model.eval()
@@ -240,7 +240,7 @@ def bank_specs(spec: str | Path) -> list[str]:
 
 def default_bank_spec() -> str:
     """Every model in the store except the embedded default, as a ``--bank`` value."""
-    from vinci_cli import store
+    from vinci_cli.model import store
 
     names = [m.name for m in store.list_models() if m.name != store.DEFAULT_NAME]
     if len(names) < 2:

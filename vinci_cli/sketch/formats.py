@@ -1,6 +1,6 @@
 """Sketch data on disk: sketch-rnn ``.npz``, Quick, Draw! ``.ndjson``, sketch JSON, SVG seeds.
 
-Every reader returns stroke-3 in pixels (float32, see :mod:`vinci_cli.strokes`) and checks
+Every reader returns stroke-3 in pixels (float32, see :mod:`vinci_cli.sketch.strokes`) and checks
 what it reads: a missing file, a truncated or corrupt archive, a line that is not JSON, a
 drawing of the wrong shape, NaN/inf or absurd offsets all raise a one-line
 :class:`~vinci_cli.errors.DataFormatError` naming the file (and the line for ``.ndjson``).
@@ -26,7 +26,7 @@ import numpy as np
 
 from vinci_cli import fileio
 from vinci_cli.errors import DataFormatError
-from vinci_cli.strokes import FloatArray, as_stroke3, check_finite, polylines_to_stroke3
+from vinci_cli.sketch.strokes import FloatArray, as_stroke3, check_finite, polylines_to_stroke3
 
 NPZ_KEYS = ("train", "valid", "test")
 """The splits of a sketch-rnn ``.npz`` data set."""

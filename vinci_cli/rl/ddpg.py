@@ -145,7 +145,7 @@ class _DecoderCell(nn.Module):
     """One Sketch-RNN decoder step from a z-initialised state: ``h1 = LSTM([x, z], tanh(Wz+b))``.
 
     Weights are stored as ``(in, out)`` so each step is ``addmm``; the layout is Sketch-RNN's
-    (``vinci_cli.sketch_rnn.LSTMCell``): gates in TensorFlow order ``i, j, f, o`` and the
+    (``vinci_cli.model.sketch_rnn.LSTMCell``): gates in TensorFlow order ``i, j, f, o`` and the
     forget bias (1.0) folded into the bias of the ``f`` block.
     """
 
@@ -712,7 +712,7 @@ class DDPGAgent:
 
 
 def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> None:
-    """Copy a conditional Sketch-RNN decoder (``vinci_cli.sketch_rnn.SketchRNN``) into ``actor``.
+    """Copy a conditional Sketch-RNN decoder (``model.sketch_rnn.SketchRNN``) into ``actor``.
 
     Copies the z → (h0, c0) projection ``decoder.init``, the LSTM kernels ``weight_ih``
     (rows: stroke then z, as the actor's input) and ``weight_hh``, the bias with the model's

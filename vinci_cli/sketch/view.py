@@ -1,7 +1,7 @@
 """The read-only sketch a reward sees.
 
 A :class:`Sketch` is a thin view over the environment's stroke log and incremental
-:class:`~vinci_cli.raster.Canvas`: nothing is re-rendered when a reward asks for the ink
+:class:`~vinci_cli.sketch.raster.Canvas`: nothing is re-rendered when a reward asks for the ink
 count, the bbox or the cropped raster, so rewards stay cheap per step.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vinci_cli.raster import Canvas, PixelBox
-from vinci_cli.strokes import as_stroke3, as_stroke5, stroke3_to_stroke5, stroke5_to_stroke3
+from vinci_cli.sketch.raster import Canvas, PixelBox
+from vinci_cli.sketch.strokes import as_stroke3, as_stroke5, stroke3_to_stroke5, stroke5_to_stroke3
 
 
 class StrokeLog:

@@ -7,7 +7,7 @@ and the ink-pixel count are kept up to date on the way. The backing array grows 
 when the pen leaves it. Pixel ``(x, y)`` is the point rounded half-up, ``y`` pointing down
 (image rows), as in Quick, Draw! data.
 
-Pen semantics follow :mod:`vinci_cli.strokes`: the pen starts up, and row ``i`` draws the
+Pen semantics follow :mod:`vinci_cli.sketch.strokes`: the pen starts up, and row ``i`` draws the
 line from the previous point to its own point iff the *previous* row left the pen down
 (``p1``). A pen-down row with a zero offset marks one pixel (a dot).
 """
@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vinci_cli.strokes import as_stroke5
+from vinci_cli.sketch.strokes import as_stroke5
 
 INK = 0
 WHITE = 255

@@ -34,7 +34,8 @@ import numpy as np
 import torch
 
 from vinci_cli import fileio
-from vinci_cli.ddpg import (
+from vinci_cli.errors import InputError, PluginError, VinciError
+from vinci_cli.rl.ddpg import (
     ACTION_DIM,
     DDPGAgent,
     DDPGConfig,
@@ -43,7 +44,6 @@ from vinci_cli.ddpg import (
     noise_sigma_at,
     noise_sigmas,
 )
-from vinci_cli.errors import InputError, PluginError, VinciError
 
 METRICS_COLUMNS = ("episode", "steps", "final_reward", "mean_reward", "actor_loss",
                    "critic_loss", "wall_s")
@@ -69,7 +69,7 @@ class TrainConfig:
     env_options: dict[str, Any] = field(default_factory=dict)
     """Further keyword arguments of ``vinci/Sketch-v0`` (e.g. its encoder choice)."""
     seed_shapes: tuple[str, ...] = ()
-    """Seed shapes (``vinci_cli.shapes`` names) episodes start from, round robin; empty: a
+    """Seed shapes (``vinci_cli.sketch.shapes`` names) episodes start from, round robin; empty: a
     blank page. Training on seeds is what a Torrance-style test later asks of the agent."""
     device: str = "auto"
     """``auto``, ``cpu`` or ``cuda`` for the networks."""
@@ -98,7 +98,7 @@ class TrainConfig:
         # Lists come back from JSON/TOML; the frozen config keeps a tuple.
         object.__setattr__(self, "seed_shapes", tuple(self.seed_shapes))
         if self.seed_shapes:
-            from vinci_cli.shapes import seed_shape
+            from vinci_cli.sketch.shapes import seed_shape
 
             for name in self.seed_shapes:
                 seed_shape(name)  # an unknown name raises an InputError listing the valid ones
@@ -107,7 +107,7 @@ class TrainConfig:
         """The seed drawing episode ``episode`` (0-based) starts from, or None."""
         if not self.seed_shapes:
             return None
-        from vinci_cli.shapes import seed_shape
+        from vinci_cli.sketch.shapes import seed_shape
 
         return seed_shape(self.seed_shapes[episode % len(self.seed_shapes)])
 
@@ -229,7 +229,7 @@ def make_env(config: TrainConfig) -> Any:
 
 def episode_strokes(env: Any) -> np.ndarray:
     """The env's current sketch as stroke-3 pixels (seed rows included)."""
-    from vinci_cli.strokes import stroke5_to_stroke3
+    from vinci_cli.sketch.strokes import stroke5_to_stroke3
 
     base = env.unwrapped
     if callable(getattr(base, "stroke3", None)):
@@ -319,7 +319,7 @@ def plot_reward_curve(path: Path, rewards: list[float], title: str) -> None:
 
 def save_sketch(stem: Path, strokes: np.ndarray) -> None:
     """``stem``.svg and ``stem``.png of a stroke-3 sketch (an empty one is drawn blank)."""
-    from vinci_cli.render import write_sketches
+    from vinci_cli.sketch.render import write_sketches
 
     strokes = strokes if len(strokes) else np.zeros((1, 3), np.float32)
     write_sketches(stem.with_suffix(".svg"), [strokes])
@@ -392,7 +392,7 @@ def _resolve(config: TrainConfig) -> torch.device:
 def build_agent(config: TrainConfig, obs_dim: int, device: torch.device) -> DDPGAgent:
     agent = DDPGAgent(obs_dim, config.ddpg, seed=_episode_seed(config.seed, 0, 1), device=device)
     if config.ddpg.actor_init is not None:
-        from vinci_cli.store import load_model
+        from vinci_cli.model.store import load_model
 
         agent.init_actor_from(load_model(config.ddpg.actor_init), config.max_offset)
     return agent
@@ -422,7 +422,7 @@ def train(config: TrainConfig, run_dir: str | Path,
 def _pinned(config: TrainConfig, env: Any) -> TrainConfig:
     """``config`` with every environment option in effect written out, so that a saved run
     keeps its environment when a default changes later."""
-    from vinci_cli.env import SketchEnvConfig
+    from vinci_cli.rl.env import SketchEnvConfig
 
     env_cfg = getattr(env.unwrapped, "config", None)
     if not isinstance(env_cfg, SketchEnvConfig):

@@ -26,10 +26,16 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError
-from vinci_cli.raster import PEN_DOWN, PEN_END, PEN_UP, Canvas, downsample
 from vinci_cli.rewards.registry import Reward, load_reward
-from vinci_cli.rewards.sketch import Sketch, StrokeLog
-from vinci_cli.strokes import START_TOKEN, as_stroke3, as_stroke5, check_finite, stroke3_to_stroke5
+from vinci_cli.sketch.raster import PEN_DOWN, PEN_END, PEN_UP, Canvas, downsample
+from vinci_cli.sketch.strokes import (
+    START_TOKEN,
+    as_stroke3,
+    as_stroke5,
+    check_finite,
+    stroke3_to_stroke5,
+)
+from vinci_cli.sketch.view import Sketch, StrokeLog
 
 EncoderMode = Literal["streaming", "bidirectional", "none"]
 EndAction = Literal["never", "pen"]
@@ -37,7 +43,7 @@ ObservationMode = Literal["latent", "raster"]
 RewardMode = Literal["score", "delta"]
 
 MAX_SEED_OFFSET = 1e5
-"""Largest seed offset accepted, in pixels (as :func:`vinci_cli.strokes.check_finite`)."""
+"""Largest seed offset accepted, in pixels (as :func:`vinci_cli.sketch.strokes.check_finite`)."""
 
 
 @dataclass(frozen=True)
@@ -188,7 +194,7 @@ def _frozen_encoder(model: Any) -> torch.nn.Module:
 class _Cells:
     """The encoder's two LSTM cells as plain tensors for fast batch-1 steps.
 
-    Same maths as :class:`vinci_cli.sketch_rnn.LSTMCell` (TF gate order i, j, f, o; forget
+    Same maths as :class:`vinci_cli.model.sketch_rnn.LSTMCell` (TF gate order i, j, f, o; forget
     bias): the gate columns are permuted to (i, f, o, j) so that one sigmoid and one tanh
     cover them, and the forget bias is folded into the bias. Direction 0 = forward, 1 =
     backward. Layer-norm cells fall back to the module's own ``recur``.
@@ -229,7 +235,7 @@ class _Cells:
         """Advance direction ``d`` over the projected rows ``xw (T, 4H)``; return (h, c)."""
         h, c = state if state is not None else self.zero()
         if not self.fast:
-            from vinci_cli.sketch_rnn import LSTMState
+            from vinci_cli.model.sketch_rnn import LSTMState
 
             cell = self.encoder.fw if d == 0 else self.encoder.bw
             st = LSTMState(h, c)
@@ -382,7 +388,7 @@ def _load_model(model: Any) -> Any:
         return model
     spec = "default" if model is None else model
     try:
-        from vinci_cli import store
+        from vinci_cli.model import store
     except ImportError as exc:
         raise ModelNotFoundError(
             f"vinci/Sketch-v0: cannot load model {spec!r}: the model store is not available "
@@ -405,7 +411,7 @@ class SketchEnv(gym.Env):
 
     ``SketchEnv(render_mode=None, *, model=None, config=None, **options)``: ``options`` are
     :class:`SketchEnvConfig` fields (``None`` keeps the default), ``model`` a
-    :class:`~vinci_cli.sketch_rnn.SketchRNN`, a model-store name or path, or None for the
+    :class:`~vinci_cli.model.sketch_rnn.SketchRNN`, a model-store name or path, or None for the
     embedded default model (not loaded when ``encoder="none"``).
     """
 

@@ -27,7 +27,7 @@ import torch
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_text
-from vinci_cli.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 
 WEIGHT_RANGE = 10.0
 """Weights are stored as int16 fractions of ±10."""
