@@ -304,7 +304,7 @@ def test_sb3_td3_smoke_run(model):
 
 
 @pytest.mark.parametrize("layer_norm", [False, True])
-def test_encoder_fast_path_and_fallback_match_model_encode(model, layer_norm):
+def test_encoder_steps_match_model_encode(model, layer_norm):
     if layer_norm:
         with torch.random.fork_rng():
             torch.manual_seed(1)
@@ -316,10 +316,11 @@ def test_encoder_fast_path_and_fallback_match_model_encode(model, layer_norm):
     with torch.no_grad():
         want = model.encode(torch.from_numpy(rows)[None], torch.tensor([23])).mu[0].numpy()
     enc = make(model, encoder="bidirectional")._encoder
-    assert enc.cells.fast is not layer_norm  # layer-norm cells use the module's own recur
     np.testing.assert_allclose(enc.reset(rows), want, atol=1e-5)
-    enc.cells.fast = False
-    np.testing.assert_allclose(enc.reset(rows), want, atol=1e-5)
+    h, _ = enc.cells.run(enc.cells.project(torch.from_numpy(rows), 0), 0)
+    h_both, _ = enc.cells.run_both(enc.cells.project(torch.from_numpy(rows), 0),
+                                   enc.cells.project(torch.from_numpy(rows[::-1].copy()), 1))
+    np.testing.assert_allclose(h.numpy(), h_both.numpy(), atol=1e-6)  # batched = one by one
     stream = make(model, encoder="streaming", stream_window=20, stream_head=3)._encoder
     np.testing.assert_allclose(stream.reset(rows), want, atol=1e-5)  # 23 rows: still exact
 

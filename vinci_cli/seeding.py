@@ -23,6 +23,13 @@ def torch_generator(seed: int | None, device: torch.device | str = "cpu") -> tor
     return gen
 
 
-def derive_seed(rng: np.random.Generator) -> int:
-    """Draw a 63-bit seed from ``rng`` to seed a dependent generator."""
-    return int(rng.integers(0, 2**63 - 1))
+def derive_seed(*keys: int) -> int:
+    """A 63-bit seed for the stream named by ``keys`` (e.g. ``run seed, stream, episode``).
+
+    ``SeedSequence`` hashes the keys, so nearby keys give unrelated streams, and the same keys
+    always give the same seed: every random stream of a run derives from its one ``--seed``.
+    """
+    if not keys:
+        raise ValueError("derive_seed needs at least one key")
+    state = np.random.SeedSequence([int(k) for k in keys]).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vinci_cli.errors import InputError
+from vinci_cli.seeding import derive_seed
 from vinci_cli.sketch.shapes import seed_shape
 from vinci_cli.sketch.strokes import as_stroke3, ink_length, stroke3_to_polylines, to_absolute
 
@@ -952,11 +953,6 @@ def select_items(names: Sequence[str] | None, form: str) -> list[Item]:
     return [i for i in items if i.name in wanted]
 
 
-def _seed_for(run_seed: int, s_index: int, i_index: int) -> int:
-    """A stable, distinct seed per (subject, item) so subjects never share noise by index."""
-    return int(np.random.SeedSequence([run_seed, s_index, i_index]).generate_state(1)[0])
-
-
 def run_battery(
     subjects: Sequence[Subject | Responder],
     items: Sequence[Item],
@@ -994,7 +990,7 @@ def run_battery(
     for si, (s, resp) in enumerate(zip(subjects, responders, strict=True)):
         for ii, item in enumerate(items):
             try:
-                drawn = resp.respond(item, run.responses, _seed_for(run.seed, si, ii))
+                drawn = resp.respond(item, run.responses, derive_seed(run.seed, si, ii))
                 for d in drawn:
                     check = as_stroke3(d)
                     if len(check) < len(item.seed) or not np.array_equal(

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from vinci_cli import fileio
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
-from vinci_cli.seeding import torch_generator
+from vinci_cli.seeding import derive_seed, torch_generator
 from vinci_cli.sketch import strokes as S
 
 TRAINER_FILE = "trainer.pt"
@@ -369,10 +369,6 @@ def epoch_batches(
     return [batches[k] for k in rng.permutation(len(batches))]
 
 
-def _step_seed(seed: int, step: int, stream: int) -> int:
-    return int(np.random.SeedSequence([seed, stream, step]).generate_state(1, np.uint64)[0] >> 1)
-
-
 # --------------------------------------------------------------------------- run
 
 
@@ -440,7 +436,7 @@ def evaluate(
     was_training = model.training
     model.eval()
     gen = torch.Generator(device=device)
-    gen.manual_seed(_step_seed(cfg.seed, 0, 3))
+    gen.manual_seed(derive_seed(cfg.seed, 3, 0))
     totals = {"recon": 0.0, "kl": 0.0, "offset": 0.0, "pen": 0.0}
     n = len(sketches)
     by_length = np.argsort([len(s) for s in sketches], kind="stable")
@@ -466,7 +462,7 @@ def evaluate(
 
 def _build_model(config: SketchRNNConfig, seed: int) -> SketchRNN:
     """A fresh model whose initial weights are fixed by ``seed``."""
-    return SketchRNN(config, generator=torch_generator(_step_seed(seed, 0, 5)))
+    return SketchRNN(config, generator=torch_generator(derive_seed(seed, 5, 0)))
 
 
 def _save_torch(path: Path, obj: Any) -> None:
@@ -676,10 +672,10 @@ class Pretrainer:
                 epoch_batches(cfg.seed, epoch, self.train_lengths, cfg.batch_size, cfg.length_pool),
             )
         idx = self._epoch[1][k]
-        rng = np.random.default_rng(_step_seed(cfg.seed, step, 2))
+        rng = np.random.default_rng(derive_seed(cfg.seed, 2, step))
         batch = make_batch(train, idx, self.prep.max_len, cfg, rng)
         gen = torch.Generator(device=self.device)
-        gen.manual_seed(_step_seed(cfg.seed, step, 4))
+        gen.manual_seed(derive_seed(cfg.seed, 4, step))
         lr, w = learning_rate(cfg, step), kl_weight(cfg, step)
         for group in self.optimizer.param_groups:
             group["lr"] = lr

@@ -28,13 +28,20 @@ from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_bytes, write_json
+from vinci_cli.model.lstm import (
+    LNParams,
+    LSTMCell,
+    LSTMState,
+    dropout,
+    fresh_generator,
+    lstm_update,
+)
 from vinci_cli.sketch.strokes import as_stroke3, check_finite, normalise, stroke3_to_stroke5
 
 FORMAT_NAME = "vinci-sketch-rnn"
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
-LN_EPSILON = 1e-3  # magenta's layer_norm epsilon
 
 
 # --------------------------------------------------------------------------- config
@@ -109,13 +116,6 @@ class SketchRNNConfig:
 # --------------------------------------------------------------------------- records
 
 
-class LSTMState(NamedTuple):
-    """LSTM state; always (h, c) in this order, whatever the cell."""
-
-    h: Tensor
-    c: Tensor
-
-
 class EncoderOutput(NamedTuple):
     """Posterior parameters: z ~ N(mu, exp(presig)), eq. 2 (presig = log sigma^2)."""
 
@@ -179,155 +179,6 @@ def weighted_loss(
 def kl_anneal(step: int, eta_min: float = 0.01, decay: float = 0.99995) -> float:
     """η_step = 1 − (1 − η_min)·R^step (Ha & Eck §3.3; magenta kl_weight_start / kl_decay_rate)."""
     return 1.0 - (1.0 - eta_min) * decay**step
-
-
-# --------------------------------------------------------------------------- cells
-
-
-def _fresh_generator() -> torch.Generator:
-    gen = torch.Generator()
-    gen.seed()
-    return gen
-
-
-def _dropout(x: Tensor, keep_prob: float, generator: torch.Generator | None) -> Tensor:
-    """Inverted dropout with an explicit generator (torch's own takes none)."""
-    if keep_prob >= 1.0:
-        return x
-    mask = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype) < keep_prob
-    return x * mask / keep_prob
-
-
-def _layer_norm(x: Tensor, gain: Tensor, bias: Tensor) -> Tensor:
-    """Layer norm over the last dim (magenta's layer_norm: eps inside the sqrt)."""
-    mean = x.mean(dim=-1, keepdim=True)
-    var = ((x - mean) ** 2).mean(dim=-1, keepdim=True)
-    return (x - mean) * torch.rsqrt(var + LN_EPSILON) * gain + bias
-
-
-class LNParams(NamedTuple):
-    """Layer-norm gains/biases of an LN-LSTM, shaped to broadcast over (…, 4, H) / (…, H)."""
-
-    gain: Tensor
-    bias: Tensor
-    c_gain: Tensor
-    c_bias: Tensor
-
-
-def lstm_update(
-    gates: Tensor,
-    c: Tensor,
-    forget_bias: float,
-    ln: LNParams | None = None,
-    keep_prob: float = 1.0,
-    generator: torch.Generator | None = None,
-) -> LSTMState:
-    """One LSTM update from the gate pre-activations ``gates = x·Wx + h·Wh (+ b)``.
-
-    Gates split in TensorFlow's order i, j, f, o:
-    ``c' = c·σ(f + forget_bias) + σ(i)·drop(tanh(j))``, ``h' = tanh(c')·σ(o)``; the
-    layer-norm variant normalises each gate block and ``c'`` before its tanh (Ba et al. 2016,
-    as magenta's LayerNormLSTMCell). Recurrent dropout drops the candidate ``tanh(j)``
-    (Semeniuta et al. 2016), never the state. Works for any leading batch dims.
-    """
-    hidden = c.shape[-1]
-    if ln is not None:
-        gates = _layer_norm(gates.unflatten(-1, (4, hidden)), ln.gain, ln.bias).flatten(-2)
-    i, j, f, o = gates.split(hidden, dim=-1)
-    g = _dropout(torch.tanh(j), keep_prob, generator)
-    new_c = c * torch.sigmoid(f + forget_bias) + torch.sigmoid(i) * g
-    cc = _layer_norm(new_c, ln.c_gain, ln.c_bias) if ln is not None else new_c
-    new_h = torch.tanh(cc) * torch.sigmoid(o)
-    return LSTMState(new_h, new_c)
-
-
-class LSTMCell(nn.Module):
-    """An LSTM cell with explicit TF gate order (i, j, f, o) and forget bias.
-
-    Weights: ``weight_ih (input, 4H)``, ``weight_hh (H, 4H)`` and ``bias (4H)`` (plain cell)
-    or the layer-norm ``ln_gain/ln_bias (4H)``, ``ln_c_gain/ln_c_bias (H)`` (LN cell, no
-    separate bias, as magenta's LayerNormLSTMCell). State is :class:`LSTMState` (h, c).
-    """
-
-    def __init__(
-        self,
-        input_size: int,
-        hidden_size: int,
-        *,
-        forget_bias: float = 1.0,
-        layer_norm: bool = False,
-        keep_prob: float = 1.0,
-        init: bool = True,
-        generator: torch.Generator | None = None,
-    ) -> None:
-        super().__init__()
-        self.input_size = input_size
-        self.hidden_size = hidden_size
-        self.forget_bias = forget_bias
-        self.layer_norm = layer_norm
-        self.keep_prob = keep_prob
-        h4 = 4 * hidden_size
-        self.weight_ih = nn.Parameter(torch.empty(input_size, h4))
-        self.weight_hh = nn.Parameter(torch.empty(hidden_size, h4))
-        if layer_norm:
-            self.ln_gain = nn.Parameter(torch.ones(h4))
-            self.ln_bias = nn.Parameter(torch.zeros(h4))
-            self.ln_c_gain = nn.Parameter(torch.ones(hidden_size))
-            self.ln_c_bias = nn.Parameter(torch.zeros(hidden_size))
-            self.register_parameter("bias", None)
-        else:
-            self.bias = nn.Parameter(torch.zeros(h4))
-        if init:  # skipped when weights are about to be loaded (the QR init is slow)
-            self.reset_parameters(generator)
-
-    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
-        """Xavier-uniform input kernel, orthogonal recurrent blocks (magenta's init), zero bias.
-
-        ``generator`` None draws from a fresh entropy-seeded generator (never the global one).
-        """
-        generator = generator or _fresh_generator()
-        with torch.no_grad():
-            nn.init.xavier_uniform_(self.weight_ih, generator=generator)
-            for k in range(4):
-                block = torch.empty(self.hidden_size, self.hidden_size)
-                nn.init.orthogonal_(block, generator=generator)
-                self.weight_hh[:, k * self.hidden_size : (k + 1) * self.hidden_size] = block
-            if self.bias is not None:
-                self.bias.zero_()
-
-    def ln_params(self) -> LNParams | None:
-        if not self.layer_norm:
-            return None
-        hidden = self.hidden_size
-        return LNParams(
-            self.ln_gain.view(4, hidden),
-            self.ln_bias.view(4, hidden),
-            self.ln_c_gain,
-            self.ln_c_bias,
-        )
-
-    def input_projection(self, x: Tensor) -> Tensor:
-        """``x·W_ih (+ b)`` for any leading dims (precomputed once for a whole sequence)."""
-        out = x @ self.weight_ih
-        return out + self.bias if self.bias is not None else out
-
-    def recur(
-        self, xw: Tensor, state: LSTMState, generator: torch.Generator | None = None
-    ) -> LSTMState:
-        """Advance one step from a precomputed input projection ``xw``."""
-        gates = xw + state.h @ self.weight_hh
-        keep = self.keep_prob if self.training else 1.0
-        return lstm_update(gates, state.c, self.forget_bias, self.ln_params(), keep, generator)
-
-    def forward(
-        self, x: Tensor, state: LSTMState, generator: torch.Generator | None = None
-    ) -> LSTMState:
-        return self.recur(self.input_projection(x), state, generator)
-
-    def zero_state(self, batch: int, device: torch.device | None = None) -> LSTMState:
-        device = device or self.weight_hh.device
-        zeros = torch.zeros(batch, self.hidden_size, device=device, dtype=self.weight_hh.dtype)
-        return LSTMState(zeros, zeros.clone())
 
 
 # --------------------------------------------------------------------------- encoder
@@ -453,7 +304,7 @@ class SketchRNN(nn.Module):
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """Initialise every weight from ``generator``: LSTM cells as :class:`LSTMCell`,
         linear layers uniform in ±1/√fan_in (torch's default), all reproducibly."""
-        generator = generator or _fresh_generator()
+        generator = generator or fresh_generator()
         with torch.no_grad():
             for module in self.modules():
                 if isinstance(module, LSTMCell):
@@ -518,10 +369,10 @@ class SketchRNN(nn.Module):
         generator: torch.Generator | None = None,
     ) -> tuple[Tensor, LSTMState]:
         """One decoder step; raw MDN output ``(B, 3 + 6M)`` and the new state."""
-        x5 = _dropout(x5, self.config.input_dropout_keep_prob if self.training else 1.0, generator)
+        x5 = dropout(x5, self.config.input_dropout_keep_prob if self.training else 1.0, generator)
         xw = self._x_projection(x5, self._z_projection(z))
         state = self.decoder.cell.recur(xw, state, generator)
-        h = _dropout(
+        h = dropout(
             state.h, self.config.output_dropout_keep_prob if self.training else 1.0, generator
         )
         return self.decoder.output(h), state
@@ -553,12 +404,12 @@ class SketchRNN(nn.Module):
             state = self.initial_state(z, batch)
         keep_in = self.config.input_dropout_keep_prob if self.training else 1.0
         keep_out = self.config.output_dropout_keep_prob if self.training else 1.0
-        xw = self._x_projection(_dropout(inputs, keep_in, generator), self._z_projection(z))
+        xw = self._x_projection(dropout(inputs, keep_in, generator), self._z_projection(z))
         hs = []
         for xw_t in xw.unbind(1):  # unbind: O(T) backward (see Encoder.forward)
             state = self.decoder.cell.recur(xw_t, state, generator)
             hs.append(state.h)
-        h = _dropout(torch.stack(hs, dim=1), keep_out, generator)
+        h = dropout(torch.stack(hs, dim=1), keep_out, generator)
         return self.decoder.output(h), state
 
     def forward(

@@ -26,6 +26,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError
+from vinci_cli.model.lstm import lstm_update
 from vinci_cli.rewards.registry import Reward, load_reward
 from vinci_cli.sketch.raster import PEN_DOWN, PEN_END, PEN_UP, Canvas, downsample
 from vinci_cli.sketch.strokes import (
@@ -194,29 +195,19 @@ def _frozen_encoder(model: Any) -> torch.nn.Module:
 class _Cells:
     """The encoder's two LSTM cells as plain tensors for fast batch-1 steps.
 
-    Same maths as :class:`vinci_cli.model.sketch_rnn.LSTMCell` (TF gate order i, j, f, o; forget
-    bias): the gate columns are permuted to (i, f, o, j) so that one sigmoid and one tanh
-    cover them, and the forget bias is folded into the bias. Direction 0 = forward, 1 =
-    backward. Layer-norm cells fall back to the module's own ``recur``.
+    Each step is one ``addmm`` and :func:`vinci_cli.model.lstm.lstm_update`, the step the
+    model itself uses (TF gate order i, j, f, o; forget bias; layer norm when the cell has
+    it). Direction 0 = forward, 1 = backward.
     """
 
     def __init__(self, encoder: torch.nn.Module) -> None:
         self.encoder = encoder
-        fw, bw = encoder.fw, encoder.bw
-        self.fast = not getattr(fw, "layer_norm", True) and getattr(fw, "bias", None) is not None
-        self.hidden = h = int(fw.hidden_size)
+        self.cells = (encoder.fw, encoder.bw)
+        self.hidden = int(encoder.fw.hidden_size)
+        self.w_hh = [c.weight_hh for c in self.cells]
+        self.ln = [c.ln_params() for c in self.cells]
+        self.forget_bias = float(encoder.fw.forget_bias)
         self._w_hh2: torch.Tensor | None = None
-        if self.fast:
-            perm = torch.cat(
-                [torch.arange(0, h), torch.arange(2 * h, 4 * h), torch.arange(h, 2 * h)]
-            )
-            self.w_ih = [c.weight_ih[:, perm].contiguous() for c in (fw, bw)]
-            self.w_hh = [c.weight_hh[:, perm].contiguous() for c in (fw, bw)]
-            self.b = []
-            for c in (fw, bw):
-                b = c.bias[perm].clone()
-                b[h : 2 * h] += float(c.forget_bias)
-                self.b.append(b)
 
     def zero(self) -> tuple[torch.Tensor, torch.Tensor]:
         z = torch.zeros(1, self.hidden)
@@ -224,50 +215,30 @@ class _Cells:
 
     def project(self, rows: torch.Tensor, d: int) -> torch.Tensor:
         """Input projections ``x·W_ih + b`` of ``rows (T, 5)`` for direction ``d``."""
-        if self.fast:
-            return torch.addmm(self.b[d], rows, self.w_ih[d])
-        cell = self.encoder.fw if d == 0 else self.encoder.bw
-        return cell.input_projection(rows)
+        return self.cells[d].input_projection(rows)
 
     def run(
         self, xw: torch.Tensor, d: int, state: tuple[torch.Tensor, torch.Tensor] | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Advance direction ``d`` over the projected rows ``xw (T, 4H)``; return (h, c)."""
         h, c = state if state is not None else self.zero()
-        if not self.fast:
-            from vinci_cli.model.sketch_rnn import LSTMState
-
-            cell = self.encoder.fw if d == 0 else self.encoder.bw
-            st = LSTMState(h, c)
-            for t in range(len(xw)):
-                st = cell.recur(xw[t : t + 1], st)
-            return st.h, st.c
-        w_hh, n = self.w_hh[d], self.hidden
+        w_hh, ln = self.w_hh[d], self.ln[d]
         for t in range(len(xw)):
-            gates = torch.addmm(xw[t : t + 1], h, w_hh)
-            sig = torch.sigmoid(gates[:, : 3 * n])
-            c = torch.addcmul(sig[:, n : 2 * n] * c, sig[:, :n], torch.tanh(gates[:, 3 * n :]))
-            h = torch.tanh(c) * sig[:, 2 * n :]
+            h, c = lstm_update(torch.addmm(xw[t : t + 1], h, w_hh), c, self.forget_bias, ln)
         return h, c
 
     def run_both(self, xw_fw: torch.Tensor, xw_bw: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Both directions over ``T`` projected rows each, batched into one matmul per
         step; returns the final ``h`` of each (same maths as two :meth:`run` calls)."""
-        if not self.fast:
+        if self.ln[0] is not None:  # per-direction layer-norm gains: two plain runs
             return self.run(xw_fw, 0)[0], self.run(xw_bw, 1)[0]
         if self._w_hh2 is None:
             self._w_hh2 = torch.stack(self.w_hh)
-        n, w_hh = self.hidden, self._w_hh2
         xw = torch.stack([xw_fw, xw_bw])[:, :, None, :]  # (2, T, 1, 4H)
-        h = torch.zeros(2, 1, n)
-        c = torch.zeros(2, 1, n)
+        h = torch.zeros(2, 1, self.hidden)
+        c = torch.zeros(2, 1, self.hidden)
         for t in range(xw.shape[1]):
-            gates = torch.baddbmm(xw[:, t], h, w_hh)
-            sig = torch.sigmoid(gates[..., : 3 * n])
-            c = torch.addcmul(
-                sig[..., n : 2 * n] * c, sig[..., :n], torch.tanh(gates[..., 3 * n :])
-            )
-            h = torch.tanh(c) * sig[..., 2 * n :]
+            h, c = lstm_update(torch.baddbmm(xw[:, t], h, self._w_hh2), c, self.forget_bias)
         return h[0], h[1]
 
     def mu(self, h_fw: torch.Tensor, h_bw: torch.Tensor) -> NDArray[np.float32]:

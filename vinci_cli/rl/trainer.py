@@ -44,6 +44,7 @@ from vinci_cli.rl.ddpg import (
     noise_sigma_at,
     noise_sigmas,
 )
+from vinci_cli.seeding import derive_seed
 
 METRICS_COLUMNS = ("episode", "steps", "final_reward", "mean_reward", "actor_loss",
                    "critic_loss", "wall_s")
@@ -267,11 +268,6 @@ def run_episode(env: Any, policy: Callable[[np.ndarray], np.ndarray], seed: int 
     return EpisodeResult(episode_strokes(env), score, total / steps, steps)
 
 
-def _episode_seed(seed: int, episode: int, stream: int) -> int:
-    return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1, np.uint64)[0]
-               >> np.uint64(1))
-
-
 # ---------------------------------------------------------------- run directory
 
 
@@ -390,7 +386,7 @@ def _resolve(config: TrainConfig) -> torch.device:
 
 
 def build_agent(config: TrainConfig, obs_dim: int, device: torch.device) -> DDPGAgent:
-    agent = DDPGAgent(obs_dim, config.ddpg, seed=_episode_seed(config.seed, 0, 1), device=device)
+    agent = DDPGAgent(obs_dim, config.ddpg, seed=derive_seed(config.seed, 1, 0), device=device)
     if config.ddpg.actor_init is not None:
         from vinci_cli.model.store import load_model
 
@@ -440,9 +436,9 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
     agent = build_agent(config, obs_dim, device)
     cfg = config.ddpg
     buffer = ReplayBuffer(min(cfg.buffer_size, config.episodes * config.max_strokes), obs_dim,
-                          ACTION_DIM, np.random.default_rng(_episode_seed(config.seed, 0, 2)),
+                          ACTION_DIM, np.random.default_rng(derive_seed(config.seed, 2, 0)),
                           cfg.batch_size)
-    noise_rng = np.random.default_rng(_episode_seed(config.seed, 0, 3))
+    noise_rng = np.random.default_rng(derive_seed(config.seed, 3, 0))
     noise = make_noise(cfg, noise_rng)
     metrics_path = run_dir / "metrics.csv"
     start_episode, total_steps, best, wall0 = 0, 0, -math.inf, 0.0
@@ -508,7 +504,7 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
                 noise.reset()
                 noise.sigma = noise_sigmas(cfg, noise_sigma_at(cfg, episode, config.episodes))
                 losses.clear()
-                res = run_episode(env, policy, _episode_seed(config.seed, episode, 4),
+                res = run_episode(env, policy, derive_seed(config.seed, 4, episode),
                                   config.episode_seed_strokes(episode), on_step=on_step)
                 episode += 1
                 rewards.append(res.final_reward)
@@ -545,7 +541,7 @@ def _train(config: TrainConfig, run_dir: Path, env: Any, device: torch.device,
 
 def _final_artifacts(run_dir: Path, config: TrainConfig, env: Any, agent: DDPGAgent,
                      rewards: list[float]) -> float:
-    evals = [run_episode(env, lambda o: agent.act(o, target=True), _episode_seed(config.seed, i, 5),
+    evals = [run_episode(env, lambda o: agent.act(o, target=True), derive_seed(config.seed, 5, i),
                          config.episode_seed_strokes(i)) for i in range(config.eval_episodes)]
     save_sketch(run_dir / "sketch", evals[0].strokes)
     plot_reward_curve(run_dir / "reward_curve.png", rewards,
