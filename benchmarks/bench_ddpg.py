@@ -80,6 +80,73 @@ class PlainDDPG:
             torch._foreach_lerp_(self.targets, self.onlines, self.cfg.tau)
 
 
+class SameAlgebraDDPG:
+    """Autograd with the hand path's algebra: the critic's first product split into state
+    and action parts (the state part and h0 computed once for Q(s, a) and Q(s, mu(s))), one
+    ``torch.autograd.grad`` over both losses (the actor's half sees the critic's weights
+    detached, so each loss reaches only its own network), fused Adam, ``lerp_`` targets."""
+
+    def __init__(self, cfg: DDPGConfig) -> None:
+        gen = torch.Generator().manual_seed(0)
+        z = OBS_DIM - 5
+        self.cfg, self.z = cfg, z
+        self.actor, self.critic = Actor(z, cfg, gen), Critic(z, cfg, gen)
+        self.actor_t, self.critic_t = Actor(z, cfg, gen), Critic(z, cfg, gen)
+        self.actor_t.load_state_dict(self.actor.state_dict())
+        self.critic_t.load_state_dict(self.critic.state_dict())
+        self.actor_t.requires_grad_(False)
+        self.critic_t.requires_grad_(False)
+        self.pa, self.pc = list(self.actor.parameters()), list(self.critic.parameters())
+        self.opt_a = torch.optim.Adam(self.pa, lr=cfg.actor_lr, fused=True)
+        self.opt_c = torch.optim.Adam(self.pc, lr=cfg.critic_lr, fused=True)
+        self.targets = [*self.actor_t.parameters(), *self.critic_t.parameters()]
+        self.onlines = [*self.pa, *self.pc]
+
+    def _actor(self, obs):
+        a = self.actor
+        z, prev = obs[:, : self.z], obs[:, self.z :]
+        out = torch.addmm(a.b_out, a.cell(z, torch.cat((prev, z), 1)), a.w_out)
+        m = a.num_mixture
+        j = out[:, 3 : 3 + m].argmax(1)
+        mu = out[:, 3 + m :].view(-1, 2, m).gather(2, j.view(-1, 1, 1).expand(-1, 2, 1))
+        u = a.offset_scale * mu.squeeze(2)
+        return torch.cat((torch.tanh(u), 2.0 * torch.softmax(out[:, :3], 1) - 1.0), 1), u
+
+    def _critic_pair(self, obs, act, a_pi):
+        from vinci_cli.model.lstm import lstm_update
+
+        c, b = self.critic.cell, obs.shape[0]
+        h = c.hidden
+        z, prev = obs[:, : self.z], obs[:, self.z :]
+        hc = torch.tanh(torch.addmm(c.b_init, z, c.w_init))
+        h0, c0 = hc.split(h, 1)
+        w_s, w_a, w_h = c.w_gates.split([5 + self.z, 5, h], 0)
+        shared = torch.addmm(c.b_gates, torch.cat((prev, z), 1), w_s).addmm(h0, w_h)
+        gates = torch.cat((torch.addmm(shared, act, w_a),
+                           torch.addmm(shared.detach(), a_pi, w_a.detach())), 0)
+        h1 = lstm_update(gates, torch.cat((c0, c0.detach()), 0), 0.0).h
+        cr = self.critic
+        q = torch.addmm(cr.b_out, h1[:b], cr.w_out).squeeze(1)
+        q_pi = torch.addmm(cr.b_out.detach(), h1[b:], cr.w_out.detach()).squeeze(1)
+        return q, q_pi
+
+    def update(self, batch) -> None:
+        obs, act, rew, nobs, done = batch
+        cfg = self.cfg
+        with torch.no_grad():
+            y = td_target(rew, done, self.critic_t(nobs, self.actor_t(nobs)), cfg.gamma)
+        a_pi, u = self._actor(obs)
+        q, q_pi = self._critic_pair(obs, act, a_pi)
+        loss = ((q - y) ** 2).mean() - q_pi.mean() + cfg.offset_l2 * (u * u).sum(1).mean()
+        for p, g in zip(self.pc + self.pa, torch.autograd.grad(loss, self.pc + self.pa),
+                        strict=True):
+            p.grad = g
+        self.opt_c.step()
+        self.opt_a.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self.targets, self.onlines, cfg.tau)
+
+
 def peak_flops(reps: int = 5) -> float:
     a, b = torch.randn(1024, 1024), torch.randn(1024, 1024)
     for _ in range(2):
@@ -112,11 +179,12 @@ def measure(threads: int, reps: int) -> dict[str, float]:
     for _ in range(2048):
         buf.add(rng.standard_normal(OBS_DIM), rng.uniform(-1, 1, 5), rng.uniform(-1, 1),
                 rng.standard_normal(OBS_DIM), bool(rng.random() < 0.01))
-    vinci, plain = DDPGAgent(OBS_DIM, cfg, seed=0), PlainDDPG(cfg)
+    vinci, plain, same = DDPGAgent(OBS_DIM, cfg, seed=0), PlainDDPG(cfg), SameAlgebraDDPG(cfg)
     for _ in range(3):
         vinci.update(buf.sample())
         plain.update(buf.sample())
-    tv, tp, tg, to, peaks = [], [], [], [], []
+        same.update(buf.sample())
+    tv, tp, tg, to, ts, peaks = [], [], [], [], [], []
 
     def param_pass() -> None:
         with torch.no_grad():
@@ -139,6 +207,9 @@ def measure(threads: int, reps: int) -> dict[str, float]:
         t = time.perf_counter()
         plain.update(batch)
         tp.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        same.update(batch)
+        ts.append(time.perf_counter() - t)
         if len(peaks) < reps // 5 + 1:
             peaks.append(peak_flops(2))
     peak = max(peaks)
@@ -158,6 +229,8 @@ def measure(threads: int, reps: int) -> dict[str, float]:
             flops.performed / peak + n_params * PARAM_PASS_BYTES / bandwidth),
         "threads": threads, "peak_gflops": peak / 1e9,
         "vinci_ms": v * 1e3, "plain_ms": p * 1e3, "speedup": p / v,
+        "same_algebra_ms": statistics.median(ts) * 1e3,
+        "same_algebra_over_hand": statistics.median(ts) / v,
         "textbook_gflop": flops.textbook / 1e9, "performed_gflop": flops.performed / 1e9,
         "plain_frac_peak": flops.textbook / p / peak,
         "vinci_frac_peak_textbook": flops.textbook / v / peak,
@@ -183,6 +256,8 @@ def main() -> None:
               f"{r['vinci_frac_peak_textbook']:.0%} of peak on the textbook "
               f"{r['textbook_gflop']:.2f} GFLOP, {r['vinci_frac_peak_performed']:.0%} on the "
               f"{r['performed_gflop']:.2f} GFLOP it performs)")
+        print(f"  autograd with the same algebra: {r['same_algebra_ms']:.1f} ms "
+              f"({r['same_algebra_over_hand']:.2f}x the hand-written update)")
         print(f"  parts alone: gradients {r['grad_ms']:.1f} ms "
               f"({r['grad_frac_peak_performed']:.0%} of peak on what they perform) + "
               f"Adam and soft updates {r['param_pass_ms']:.1f} ms over {r['params']:,} "

@@ -10,7 +10,7 @@ import pytest
 from tests.test_rewards import make_dist
 from vinci_cli.cli import app
 
-KEYS = ["name", "description", "package", "version", "status", "error"]
+KEYS = ["name", "description", "package", "version", "status", "error", "preset"]
 
 
 @pytest.fixture
@@ -36,6 +36,8 @@ def test_list_json_has_exactly_the_documented_keys(runner):
     by_name = {r["name"]: r for r in rows}
     assert by_name["pixels"]["status"] == "ok" and by_name["pixels"]["error"] is None
     assert by_name["symmetry"]["package"] == "vinci-reward-symmetry"
+    assert by_name["black-pixels"]["preset"]["env"] == {"snap": True, "reward_mode": "delta"}
+    assert by_name["pixels"]["preset"] == {}
 
 
 def test_list_table_shows_broken_plugins_and_the_rest(runner, broken):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -13,14 +12,15 @@ from vinci_cli.cli import app
 
 # a tiny, fast configuration (no encoder model needed)
 TOML = """
+[env]
 max_strokes = 10
-threads = 1
-checkpoint_every = 1
-[env_options]
 encoder = "none"
 [ddpg]
 dec_rnn_size = 16
 num_mixture = 3
+[train]
+threads = 1
+checkpoint_every = 1
 batch_size = 8
 learning_starts = 8
 """
@@ -44,11 +44,15 @@ def test_train_then_evaluate(runner: CliRunner, tmp_path: Path, config_file: Pat
                           "--tau", "0.05", "--device", "cpu"])
     assert res.exit_code == 0, res.stderr
     assert "trained 2 episodes on black-pixels" in res.stdout
-    cfg = json.loads((run / "config.json").read_text())["train"]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["sources"]["ddpg.tau"] == "flag" and cfg["sources"]["ddpg.gamma"] == "default"
     assert cfg["ddpg"]["tau"] == 0.05  # CLI
     assert cfg["ddpg"]["dec_rnn_size"] == 16  # TOML
     assert cfg["ddpg"]["gamma"] == 0.99  # dataclass default
-    assert cfg["max_strokes"] == 10 and cfg["seed"] == 3
+    assert cfg["env"]["max_strokes"] == 10 and cfg["train"]["seed"] == 3
+    assert cfg["sources"]["env.max_strokes"] == "file" and cfg["sources"]["train.seed"] == "flag"
+    # black-pixels' preset, under the file and the flags
+    assert cfg["env"]["snap"] is True and cfg["sources"]["env.snap"] == "preset"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["episodes"] == 2
 
@@ -121,26 +125,39 @@ def test_env_opt(runner: CliRunner, tmp_path: Path, config_file: Path) -> None:
     run = tmp_path / "run"
     res = _train(runner, ["--episodes", "1", "--run-dir", str(run), "--config", str(config_file),
                           "--env-opt", "end_action=pen", "--env-opt", "min_strokes=3",
-                          "--env-opt", "encoder=none"])
+                          "--env-opt", "snap=false"])
     assert res.exit_code == 0, res.stderr
-    env = json.loads((run / "config.json").read_text())["train"]["env_options"]
-    # replaces the TOML's table (whose keys fall back to the defaults, written out)
-    assert {k: env[k] for k in ("end_action", "min_strokes", "encoder")} == {
-        "end_action": "pen", "min_strokes": 3, "encoder": "none"}
-    toml_table = tomllib.loads(config_file.read_text()).get("env_options", {})
+    cfg = json.loads((run / "config.json").read_text())
+    env = cfg["env"]
+    # flags over the file's [env] table over the preset; the rest written out as defaults
+    assert {k: env[k] for k in ("end_action", "min_strokes", "encoder", "snap")} == {
+        "end_action": "pen", "min_strokes": 3, "encoder": "none", "snap": False}
+    assert cfg["sources"]["env.encoder"] == "file" and cfg["sources"]["env.snap"] == "flag"
     from vinci_cli.rl.env import SketchEnvConfig
 
-    for key in set(toml_table) - {"end_action", "min_strokes", "encoder"}:
-        assert env[key] == getattr(SketchEnvConfig(), key)
+    assert env["border"] == SketchEnvConfig().border
     res = _train(runner, ["--episodes", "1", "--run-dir", str(tmp_path / "r2"), "--config",
-                          str(config_file), "--env-opt", "colour=red", "--env-opt",
-                          "encoder=none"])
-    assert res.exit_code == 2 and "colour" in res.stderr
+                          str(config_file), "--env-opt", "colour=red"])
+    assert res.exit_code == 2 and "--env-opt colour" in res.stderr
+
+
+def test_resume_never_shrinks_a_run(runner: CliRunner, tmp_path: Path,
+                                    config_file: Path) -> None:
+    run = tmp_path / "run"
+    assert _train(runner, ["--episodes", "2", "--run-dir", str(run), "--config",
+                           str(config_file)]).exit_code == 0
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    res = _train(runner, ["--resume", str(run), "--episodes", "1"])
+    assert res.exit_code == 2 and "never shrinks" in res.stderr
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
 
 
 def test_unknown_toml_key(runner: CliRunner, tmp_path: Path) -> None:
     f = tmp_path / "bad.toml"
-    f.write_text("episodes = 1\nbatchsize = 3\n")
+    f.write_text("[train]\nepisodes = 1\nbatchsize = 3\n")
+    res = _train(runner, ["--config", str(f), "--run-dir", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "[train] batchsize in" in res.stderr
+    f.write_text("episodes = 1\nbatchsize = 3\n")  # the old flat layout
     res = _train(runner, ["--config", str(f), "--run-dir", str(tmp_path / "r")])
     assert res.exit_code == 2 and "batchsize" in res.stderr
 

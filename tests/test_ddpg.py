@@ -18,11 +18,11 @@ from vinci_cli.rl.ddpg import (
     ReplayBuffer,
     init_actor_from_sketch_rnn,
     matmul_flops_per_update,
-    soft_update,
     td_target,
 )
 
-TINY = DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, learning_starts=0)
+TINY = DDPGConfig(dec_rnn_size=16, num_mixture=3)
+BATCH = 8
 OBS = 12  # z of 7 ⊕ stroke of 5
 
 
@@ -31,16 +31,6 @@ def _fill(buf: ReplayBuffer, n: int, seed: int = 0) -> None:
     for _ in range(n):
         buf.add(rng.standard_normal(OBS), rng.uniform(-1, 1, 5), rng.random(),
                 rng.standard_normal(OBS), bool(rng.random() < 0.1))
-
-
-def test_soft_update_formula() -> None:
-    target = [torch.zeros(3), torch.full((2, 2), 4.0)]
-    online = [torch.ones(3), torch.zeros(2, 2)]
-    soft_update(target, online, 0.25)
-    # θ' ← τθ + (1 − τ)θ'
-    assert torch.allclose(target[0], torch.full((3,), 0.25))
-    assert torch.allclose(target[1], torch.full((2, 2), 3.0))
-    assert torch.equal(online[0], torch.ones(3))
 
 
 def test_td_target_masks_terminal_transitions() -> None:
@@ -53,7 +43,7 @@ def test_td_target_masks_terminal_transitions() -> None:
 
 def test_update_matches_a_hand_computed_critic_step() -> None:
     """One update: the critic moves along −∇(y − Q)² with y from the *target* networks."""
-    cfg = DDPGConfig(dec_rnn_size=8, num_mixture=2, batch_size=4, grad_clip=None,
+    cfg = DDPGConfig(dec_rnn_size=8, num_mixture=2, grad_clip=None,
                      critic_lr=1e-3, actor_lr=1e-3, tau=0.5)
     agent = DDPGAgent(OBS, cfg, seed=3)
     g = torch.Generator().manual_seed(0)
@@ -82,7 +72,7 @@ def test_update_matches_a_hand_computed_critic_step() -> None:
 
 def test_actor_step_ascends_q_and_leaves_critic_alone() -> None:
     agent = DDPGAgent(OBS, TINY, seed=1)
-    buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(0), TINY.batch_size)
+    buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(0), BATCH)
     _fill(buf, 50)
     batch = buf.sample()
     obs = batch.obs.clone()
@@ -99,32 +89,81 @@ def test_actor_step_ascends_q_and_leaves_critic_alone() -> None:
     assert q_after > q_before
 
 
-@pytest.mark.parametrize(("z_size", "offset_l2", "free"),
-                         [(7, 0.0, 0.0), (0, 0.0, 0.0), (7, 0.3, 0.0), (7, 0.3, 0.02)])
-def test_hand_written_gradients_match_autograd(z_size: int, offset_l2: float,
-                                               free: float) -> None:
-    cfg = DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, offset_l2=offset_l2,
-                     offset_l2_free=free)
+def _plain_gradients(agent: DDPGAgent, batch: Batch) -> tuple[float, float, list, list]:
+    """The textbook autograd losses and gradients: two separate critic passes, the actor
+    loss back-propagated through the full critic (the reference for ``q_pair``)."""
+    cfg = agent.config
+    obs, act, rew, nobs, done = batch
+    with torch.no_grad():
+        y = td_target(rew, done, agent.critic_target(nobs, agent.actor_target(nobs)), cfg.gamma)
+    pa, pc = list(agent.actor.parameters()), list(agent.critic.parameters())
+    critic_loss = torch.mean((agent.critic(obs, act) - y) ** 2)
+    gc = torch.autograd.grad(critic_loss, pc)
+    a_pi, u = agent.actor.act_and_preact(obs)
+    ex = u - u.clamp(-cfg.offset_l2_free, cfg.offset_l2_free) if cfg.offset_l2_free else u
+    actor_loss = -agent.critic(obs, a_pi).mean() + cfg.offset_l2 * (ex * ex).sum(1).mean()
+    ga = torch.autograd.grad(actor_loss, pa)
+    return float(critic_loss.detach()), float(actor_loss.detach()), list(gc), list(ga)
+
+
+@pytest.mark.parametrize(("z_size", "offset_l2", "free", "scale"),
+                         [(7, 0.0, 0.0, 1.0), (0, 0.0, 0.0, 1.0), (7, 0.3, 0.0, 1.0),
+                          (7, 0.3, 0.02, 1.0), (7, 0.3, 0.0, 0.37)])
+def test_one_pass_gradients_match_plain_autograd(z_size: int, offset_l2: float, free: float,
+                                                 scale: float) -> None:
+    """The split critic product and the detached actor half give the textbook gradients:
+    the critic's from its loss alone, the actor's through ∂Q/∂a at the current critic."""
+    cfg = DDPGConfig(dec_rnn_size=16, num_mixture=3, offset_l2=offset_l2,
+                     offset_l2_free=free, offset_scale=scale)
     obs_dim = z_size + 5
     agent = DDPGAgent(obs_dim, cfg, seed=2)
-    buf = ReplayBuffer(100, obs_dim, 5, np.random.default_rng(0), cfg.batch_size)
+    buf = ReplayBuffer(100, obs_dim, 5, np.random.default_rng(0), BATCH)
     rng = np.random.default_rng(1)
     for _ in range(50):
         buf.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, 5), rng.random(),
                 rng.standard_normal(obs_dim), bool(rng.random() < 0.2))
     for _ in range(3):  # move the targets away from the online nets first
         agent.update(buf.sample())
-    batch = buf.sample()
-    ref, ga, gc = agent.reference_gradients(batch)
+    batch = Batch(*(t.clone() for t in buf.sample()))
+    critic_loss, actor_loss, gc, ga = _plain_gradients(agent, batch)
     res = agent.compute_gradients(batch)
-    assert res.critic_loss == pytest.approx(ref.critic_loss, rel=1e-5)
-    assert res.actor_loss == pytest.approx(ref.actor_loss, rel=1e-5)
-    assert torch.allclose(agent.critic_grad, gc, atol=1e-6, rtol=1e-4)
-    assert torch.allclose(agent.actor_grad, ga, atol=1e-6, rtol=1e-4)
-    assert float(ga.abs().sum()) > 0 and float(gc.abs().sum()) > 0
+    assert res.critic_loss == pytest.approx(critic_loss, rel=1e-5)
+    assert res.actor_loss == pytest.approx(actor_loss, rel=1e-5)
+    for p, want in zip(agent.critic.parameters(), gc, strict=True):
+        assert torch.allclose(p.grad, want, atol=1e-6, rtol=1e-4)
+    for p, want in zip(agent.actor.parameters(), ga, strict=True):
+        assert torch.allclose(p.grad, want, atol=1e-6, rtol=1e-4)
+    assert sum(float(g.abs().sum()) for g in ga) > 0
     if free:  # the margin must matter here: some pre-tanh offsets inside, some beyond it
-        u = agent.actor.preact(batch.obs).abs()
+        u = agent.actor.act_and_preact(batch.obs)[1].detach().abs()
         assert bool((u < free).any()) and bool((u > free).any())
+
+
+@pytest.mark.parametrize(("clip", "decay"), [(1e-3, 0.0), (None, 0.1)])
+def test_update_applies_norm_clip_and_weight_decay(clip: float | None, decay: float) -> None:
+    """``grad_clip`` is a norm clip per network; weight decay is Adam's L2 term."""
+    cfg = DDPGConfig(dec_rnn_size=16, num_mixture=3, grad_clip=clip,
+                     critic_weight_decay=decay, actor_weight_decay=decay)
+    agent = DDPGAgent(OBS, cfg, seed=4)
+    buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(0), BATCH)
+    _fill(buf, 50)
+    batch = buf.sample()
+    twin = DDPGAgent(OBS, cfg, seed=4)
+    twin.compute_gradients(batch)
+    params = list(twin.critic.parameters())
+    grads = [p.grad.clone() for p in params]
+    norm = float(torch.linalg.vector_norm(torch.cat([g.reshape(-1) for g in grads])))
+    if clip is not None:
+        assert norm > clip  # the clip must bite in this case
+        grads = [g * (clip / (norm + 1e-6)) for g in grads]
+    ref = torch.optim.Adam([p.detach().clone().requires_grad_() for p in params],
+                           lr=cfg.critic_lr, weight_decay=decay)
+    for p, g in zip(ref.param_groups[0]["params"], grads, strict=True):
+        p.grad = g
+    ref.step()
+    agent.update(batch)
+    for got, want in zip(agent.critic.parameters(), ref.param_groups[0]["params"], strict=True):
+        assert torch.allclose(got, want, atol=1e-6)
 
 
 def test_actions_are_in_range_and_pen_values_are_probabilities() -> None:
@@ -199,7 +238,7 @@ def test_noise_is_seeded() -> None:
 def test_same_seed_same_agent_and_updates() -> None:
     def run(seed: int) -> dict[str, torch.Tensor]:
         agent = DDPGAgent(OBS, TINY, seed=seed)
-        buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(seed), TINY.batch_size)
+        buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(seed), BATCH)
         _fill(buf, 40)
         for _ in range(5):
             agent.update(buf.sample())
@@ -213,7 +252,7 @@ def test_same_seed_same_agent_and_updates() -> None:
 
 def test_state_round_trip() -> None:
     agent = DDPGAgent(OBS, TINY, seed=0)
-    buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(0), TINY.batch_size)
+    buf = ReplayBuffer(100, OBS, 5, np.random.default_rng(0), BATCH)
     _fill(buf, 40)
     agent.update(buf.sample())
     other = DDPGAgent(OBS, TINY, seed=5)
@@ -223,18 +262,19 @@ def test_state_round_trip() -> None:
     assert ra == rb
 
 
-def test_config_validation_names_the_option() -> None:
-    with pytest.raises(InputError, match="--tau"):
+def test_config_validation_names_the_field() -> None:
+    # the config resolver (rl/config.py) relabels these with where the value came from
+    with pytest.raises(InputError, match=r"^\[ddpg\] tau: must be in"):
         DDPGConfig(tau=0)
-    with pytest.raises(InputError, match="--noise"):
+    with pytest.raises(InputError, match=r"\[ddpg\] noise: unknown noise 'pink'"):
         DDPGConfig(noise="pink")
-    with pytest.raises(InputError, match="--actor-lr"):
+    with pytest.raises(InputError, match=r"\[ddpg\] actor_lr: must be > 0"):
         DDPGConfig(actor_lr=-1)
 
 
 def test_flop_count_at_paper_sizes() -> None:
     # 133 = z 128 ⊕ stroke 5; ≈ 1.9 GFLOP per update at batch 64, LSTM 512
-    flops = matmul_flops_per_update(133, DDPGConfig())
+    flops = matmul_flops_per_update(133, DDPGConfig(), 64)
     assert 1.7e9 < flops.textbook < 2.3e9
     assert flops.performed < 0.8 * flops.textbook
 

@@ -52,24 +52,24 @@ def test_paper_pixels_experiment_fast_twin(runner, tmp_path):
 @pytest.mark.slow
 def test_paper_black_pixels_experiment_reaches_0_9_within_100_episodes(runner, tmp_path):
     # seed 3 scored >= 0.9 in each of its last 22 episodes in docs/paper-results.md (~12 min)
-    summary = _train(runner, tmp_path / "run", "--config", str(CONFIGS / "paper-black-pixels.toml"),
-                     reward="black-pixels", seed=3)
+    # exactly as the design card types it: the reward's preset holds the experiment's settings
+    summary = _train(runner, tmp_path / "run", reward="black-pixels", seed=3)
     assert summary["episodes"] == 100
     assert summary["final_reward"] >= 0.9
     assert summary["eval_reward"] >= 0.9
 
 
 def test_paper_black_pixels_experiment_fast_twin(runner, tmp_path):
-    summary = _train(runner, tmp_path / "run", "--config",
-                     str(CONFIGS / "paper-black-pixels.toml"), "--episodes", "2",
+    summary = _train(runner, tmp_path / "run", "--episodes", "2",
                      "--max-strokes", "12", "--learning-starts", "8", "--batch-size", "8",
                      reward="black-pixels", seed=3)
     assert summary["episodes"] == 2
     assert -1.0 <= summary["final_reward"] <= 1.0
-    # the run used the experiment's configuration on top of the defaults
-    cfg = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
-    assert cfg["ddpg"]["offset_l2"] == 1.0
+    # the run used the reward's preset on top of the defaults
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["env"]["snap"] is True and cfg["env"]["reward_mode"] == "delta"
     assert cfg["ddpg"]["noise_offset_sigma"] == pytest.approx(0.016)
+    assert cfg["sources"]["ddpg.noise_offset_sigma"] == "preset"
 
 
 def _torrance(runner: CliRunner, out: Path, shared: Path, responses: str,

@@ -359,8 +359,7 @@ def test_agent_with_a_different_observation_size_is_refused(runner, tmp_path,
     bad = tmp_path / "bad"
     shutil.copytree(agent_run, bad)
     cfg = json.loads((bad / "config.json").read_text())
-    cfg["train"]["env_options"] = {"encoder": "none", "observation": "raster",
-                                   "raster_size": 8}
+    cfg["env"].update({"encoder": "none", "observation": "raster", "raster_size": 8})
     (bad / "config.json").write_text(json.dumps(cfg))
     res = _cli(runner, "torrance", "-o", str(tmp_path / "r"), "--agent", str(bad),
                "--bank", BANK)

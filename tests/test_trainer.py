@@ -12,22 +12,22 @@ import pytest
 import torch
 
 from vinci_cli.errors import InputError, PluginError
+from vinci_cli.rl.config import RunConfig, TrainConfig, file_layer, flag_layer, resolve
 from vinci_cli.rl.ddpg import DDPGConfig
-from vinci_cli.rl.trainer import (
-    METRICS_COLUMNS,
-    TrainConfig,
-    load_agent,
-    load_toml_config,
-    merge_config,
-    train,
-)
+from vinci_cli.rl.env import SketchEnvConfig
+from vinci_cli.rl.trainer import METRICS_COLUMNS, load_agent, train
 
 # encoder "none": observation = previous stroke only, no model needed (fast)
-TINY = TrainConfig(
-    reward="black-pixels", episodes=3, max_strokes=12, seed=5, device="cpu", threads=1,
-    env_options={"encoder": "none"}, checkpoint_every=1,
-    ddpg=DDPGConfig(dec_rnn_size=16, num_mixture=3, batch_size=8, learning_starts=8),
+TINY = RunConfig(
+    env=SketchEnvConfig(reward="black-pixels", max_strokes=12, encoder="none"),
+    ddpg=DDPGConfig(dec_rnn_size=16, num_mixture=3),
+    train=TrainConfig(episodes=3, seed=5, device="cpu", threads=1, checkpoint_every=1,
+                      batch_size=8, learning_starts=8, eval_every=2),
 )
+
+
+def tiny(**train_fields) -> RunConfig:
+    return TINY.replace("train", **train_fields)
 
 BROKEN = '''
 class Flaky:
@@ -64,19 +64,25 @@ def test_run_dir_contents(tmp_path: Path) -> None:
     assert all(int(r["steps"]) == 12 for r in rows)
     assert rows[0]["actor_loss"] != ""  # updates began in episode 1 (learning_starts 8)
     s = json.loads((run / "summary.json").read_text())
-    assert set(s) >= {"reward", "episodes", "final_reward", "best_reward", "eval_reward"}
+    assert set(s) >= {"reward", "episodes", "final_reward", "best_reward", "eval_reward",
+                      "final_eval_reward", "best_eval_episode", "updates"}
     assert s["episodes"] == 3 and s["reward"] == "black-pixels"
     assert s["final_reward"] == pytest.approx(float(rows[-1]["final_reward"]), abs=1e-5)
     assert s["best_reward"] == pytest.approx(max(float(r["final_reward"]) for r in rows), abs=1e-5)
     assert -1.0 <= s["eval_reward"] <= 1.0
     assert summary.eval_reward == s["eval_reward"]
+    # evaluations at episodes 2 and 3 (the last); the best one is kept
+    evals = [float(r["eval_reward"]) for r in rows if r["eval_reward"]]
+    assert len(evals) == 2 and s["eval_reward"] == pytest.approx(max(evals), abs=1e-5)
+    assert s["final_eval_reward"] == pytest.approx(evals[-1], abs=1e-5)
+    assert (run / "best.safetensors").is_file()
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["train"]["ddpg"]["actor_lr"] == TINY.ddpg.actor_lr
-    # every env option in effect is written out, so the run outlives a change of defaults
-    env_opts = cfg["train"]["env_options"]
-    assert env_opts["snap"] is False and env_opts["reward_mode"] == "score"
-    assert env_opts["border"] == 50 and "reward" not in env_opts
-    assert cfg["train"]["ddpg"]["tau"] == 0.01 and cfg["obs_dim"] == 5
+    assert cfg["format_version"] == 2 and cfg["ddpg"]["actor_lr"] == TINY.ddpg.actor_lr
+    # every env value in effect is written out, so the run outlives a change of defaults
+    assert cfg["env"]["snap"] is False and cfg["env"]["reward_mode"] == "score"
+    assert cfg["env"]["border"] == 50 and cfg["env"]["reward"] == "black-pixels"
+    assert cfg["ddpg"]["tau"] == 0.01 and cfg["obs_dim"] == 5
+    assert set(cfg["sources"]) >= {"env.reward", "ddpg.tau", "train.episodes"}
     assert [st.episode for st in seen] == [1, 2, 3]
     assert seen[-1].best_reward == pytest.approx(s["best_reward"])
 
@@ -85,7 +91,7 @@ def test_same_seed_repeats_bit_for_bit(tmp_path: Path) -> None:
     from safetensors.torch import load_file
 
     def run(name: str, seed: int) -> tuple[list[tuple[str, ...]], dict[str, torch.Tensor]]:
-        train(TrainConfig(**{**TINY.__dict__, "seed": seed}), tmp_path / name)
+        train(tiny(seed=seed), tmp_path / name)
         rows = [tuple(r[c] for c in METRICS_COLUMNS if c != "wall_s")
                 for r in _rows(tmp_path / name)]
         (weights,) = (tmp_path / name).glob("checkpoint-*.safetensors")
@@ -99,7 +105,7 @@ def test_same_seed_repeats_bit_for_bit(tmp_path: Path) -> None:
 
 def test_interrupt_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    cfg = TrainConfig(**{**TINY.__dict__, "episodes": 4, "checkpoint_every": 10})
+    cfg = tiny(episodes=4, checkpoint_every=10)
 
     def stop_after_two(st) -> None:
         if st.episode == 2:
@@ -120,7 +126,7 @@ def test_interrupt_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> No
 def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path: Path) -> None:
     from safetensors.torch import load_file
 
-    cfg = TrainConfig(**{**TINY.__dict__, "episodes": 4, "checkpoint_every": 10})
+    cfg = tiny(episodes=4, checkpoint_every=10)
 
     def stop_after_two(st) -> None:
         if st.episode == 2:
@@ -158,12 +164,12 @@ def test_replay_buffer_state_round_trips_and_shrinks_to_a_smaller_capacity() -> 
 
 def test_resume_drops_rows_after_the_checkpoint(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    train(TrainConfig(**{**TINY.__dict__, "checkpoint_every": 2}), run)
+    train(tiny(checkpoint_every=2), run)
     # pretend a crash after the episode-2 checkpoint: episode 3's row exists, state says 2
     state = json.loads((run / "checkpoint.json").read_text())
     state["episode"] = 2
     (run / "checkpoint.json").write_text(json.dumps(state))
-    train(TrainConfig(**{**TINY.__dict__, "episodes": 4}), run, resume=True)
+    train(tiny(episodes=4), run, resume=True)
     assert [int(r["episode"]) for r in _rows(run)] == [1, 2, 3, 4]
 
 
@@ -171,8 +177,8 @@ def test_broken_reward_mid_run_keeps_the_run_dir(tmp_path: Path) -> None:
     plugin = tmp_path / "flaky.py"
     plugin.write_text(BROKEN)
     spec = f"{plugin}:Flaky"
-    cfg = TrainConfig(**{**TINY.__dict__, "reward": spec, "episodes": 5,
-                         "reward_options": {"after": "30"}})
+    cfg = tiny(episodes=5, eval_every=10).replace("env", reward=spec,
+                                                   reward_options={"after": "30"})
     run = tmp_path / "run"
     with pytest.raises(PluginError) as err:
         train(cfg, run)
@@ -188,14 +194,14 @@ def test_broken_reward_mid_run_keeps_the_run_dir(tmp_path: Path) -> None:
 
 def test_unknown_reward_is_an_input_error_before_any_file(tmp_path: Path) -> None:
     with pytest.raises(InputError):
-        train(TrainConfig(**{**TINY.__dict__, "reward": "no-such-reward"}), tmp_path / "r")
+        train(TINY.replace("env", reward="no-such-reward"), tmp_path / "r")
     assert not (tmp_path / "r").exists()
 
 
 def test_refuses_to_overwrite_a_run(tmp_path: Path) -> None:
-    train(TrainConfig(**{**TINY.__dict__, "episodes": 1}), tmp_path / "r")
+    train(tiny(episodes=1), tmp_path / "r")
     with pytest.raises(InputError, match="already holds a run"):
-        train(TrainConfig(**{**TINY.__dict__, "episodes": 1}), tmp_path / "r")
+        train(tiny(episodes=1), tmp_path / "r")
 
 
 def test_load_agent_rollout_and_obs_mismatch(tmp_path: Path) -> None:
@@ -213,7 +219,7 @@ def test_load_agent_rollout_and_obs_mismatch(tmp_path: Path) -> None:
     assert not np.array_equal(noisy, strokes)
     model = SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=8, z_size=4,
                                       num_mixture=2))
-    env = agent.make_env(env_options={"encoder": "streaming", "model": model})
+    env = agent.make_env(encoder="streaming", model=model)
     with pytest.raises(InputError, match=r"size 5.*gives 9"):
         agent.rollout(env=env)
 
@@ -228,20 +234,78 @@ def test_load_agent_bad_dir(tmp_path: Path) -> None:
 
 def test_toml_config_and_precedence(tmp_path: Path) -> None:
     f = tmp_path / "c.toml"
-    f.write_text('episodes = 7\nactor_lr = 0.01\n[ddpg]\ntau = 0.05\n'
-                 '[reward_options]\nn_ref = 100\n')
-    cfg = load_toml_config(f)
-    assert cfg.episodes == 7 and cfg.ddpg.actor_lr == 0.01 and cfg.ddpg.tau == 0.05
-    assert cfg.reward_options == {"n_ref": 100}
-    merged = merge_config(cfg, {"episodes": 3, "seed": None}, {"tau": None, "gamma": 0.5})
-    assert merged.episodes == 3 and merged.ddpg.tau == 0.05 and merged.ddpg.gamma == 0.5
-    assert merged.seed == TrainConfig().seed  # None keeps the default
-    f.write_text("episodes = 2\nlearning_rate = 1\n")
-    with pytest.raises(InputError, match=r"unknown key.*learning_rate"):
-        load_toml_config(f)
+    f.write_text('[train]\nepisodes = 7\n[ddpg]\nactor_lr = 0.01\ntau = 0.05\n'
+                 '[env]\nreward = "pixels"\nreward_options = {n_ref = 100}\n')
+    cfg = resolve([file_layer(f)])
+    assert cfg.train.episodes == 7 and cfg.ddpg.actor_lr == 0.01 and cfg.ddpg.tau == 0.05
+    assert dict(cfg.env.reward_options) == {"n_ref": 100}
+    assert cfg.sources["ddpg.tau"] == "file" and cfg.sources["ddpg.gamma"] == "default"
+    merged = resolve([file_layer(f), flag_layer({"train": {"episodes": 3, "seed": None},
+                                                 "ddpg": {"tau": None, "gamma": 0.5}})])
+    assert merged.train.episodes == 3 and merged.ddpg.tau == 0.05 and merged.ddpg.gamma == 0.5
+    assert merged.train.seed == TrainConfig().seed  # None keeps the default
+    assert merged.sources["train.episodes"] == "flag"
+    f.write_text("[train]\nepisodes = 2\nlearning_rate = 1\n")
+    with pytest.raises(InputError, match=r"learning_rate in .*unknown field of \[train\]"):
+        resolve([file_layer(f)])
     f.write_text("episodes = [")
     with pytest.raises(InputError, match="not valid TOML"):
-        load_toml_config(f)
+        resolve([file_layer(f)])
+
+
+def test_reward_preset_sits_between_defaults_and_files(tmp_path: Path) -> None:
+    bp = resolve([flag_layer({"env": {"reward": "black-pixels"}})])
+    assert bp.env.snap is True and bp.env.reward_mode == "delta"
+    assert bp.ddpg.noise_offset_sigma == 0.016 and bp.sources["env.snap"] == "preset"
+    px = resolve([flag_layer({"env": {"reward": "pixels"}})])
+    assert px.env.snap is False and px.sources["env.snap"] == "default"
+    f = tmp_path / "c.toml"
+    f.write_text("[env]\nsnap = false\n")
+    over = resolve([file_layer(f), flag_layer({"env": {"reward": "black-pixels"}})])
+    assert over.env.snap is False and over.sources["env.snap"] == "file"
+    assert over.env.reward_mode == "delta"
+
+
+def test_errors_name_where_a_value_came_from(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"^--tau: must be in \(0, 1\]"):
+        resolve([flag_layer({"ddpg": {"tau": 2.0}})])
+    f = tmp_path / "c.toml"
+    f.write_text("[ddpg]\ntau = 2.0\n")
+    with pytest.raises(InputError, match=r"^\[ddpg\] tau in .*c\.toml: must be in"):
+        resolve([file_layer(f)])
+    f.write_text("[train]\nbatch_size = 1.5\n")
+    with pytest.raises(InputError, match=r"batch_size in .*: must be an integer, got 1\.5"):
+        resolve([file_layer(f)])
+    f.write_text("[train]\nthreads = -1\n")
+    with pytest.raises(InputError, match=r"threads in .*: must be >= 1"):
+        resolve([file_layer(f)])
+    with pytest.raises(InputError, match=r"^--max-offset: must be a finite number, got nan"):
+        resolve([flag_layer({"env": {"max_offset": float("nan")}})])
+    with pytest.raises(InputError, match=r"^--env-opt line_width: must be an integer"):
+        resolve([flag_layer({"env": {"line_width": 1.5}})])
+    # coupled: an offset noise wider than the largest offset
+    with pytest.raises(InputError, match=r"--noise-offset-sigma.*larger than --max-offset"):
+        resolve([flag_layer({"ddpg": {"noise_offset_sigma": 1.5},
+                             "env": {"max_offset": 4.0}})])
+    with pytest.raises(InputError, match=r"--batch-size = 99 is larger than"):
+        resolve([flag_layer({"train": {"batch_size": 99, "buffer_size": 50}})])
+
+
+def test_flat_files_still_load_with_a_deprecation_note(tmp_path: Path) -> None:
+    f = tmp_path / "old.toml"
+    f.write_text('reward = "black-pixels"\nepisodes = 9\nnoise_offset_sigma = 0.02\n'
+                 '[env_options]\nsnap = true\n[ddpg]\ntau = 0.02\n')
+    notes: list[str] = []
+    cfg = resolve([file_layer(f, notes)])
+    assert cfg.train.episodes == 9 and cfg.ddpg.noise_offset_sigma == 0.02
+    assert cfg.ddpg.tau == 0.02 and cfg.env.snap is True
+    assert len(notes) == 1 and "deprecated" in notes[0]
+
+
+def test_too_short_a_run_says_so() -> None:
+    short = resolve([flag_layer({"train": {"episodes": 1}, "env": {"max_strokes": 10}})])
+    assert any("too short to learn" in n for n in short.notes())
+    assert not resolve([]).notes()
 
 
 def test_noise_decays_to_the_final_sigma() -> None:
@@ -270,19 +334,16 @@ def test_actor_init_from_a_model_dir(tmp_path: Path) -> None:
     model_dir = tmp_path / "model"
     SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=16, z_size=4, num_mixture=3,
                               scale_factor=20.0)).save(model_dir)
-    base = {**TINY.__dict__, "episodes": 1, "env_options": {"model": str(model_dir)}}
-    ok = TrainConfig(**{**base, "ddpg": DDPGConfig(
-        dec_rnn_size=16, num_mixture=3, batch_size=8, learning_starts=100,
-        actor_init=str(model_dir))})
+    base = tiny(episodes=1).replace("env", model=str(model_dir), encoder="streaming")
+    ok = base.replace("train", learning_starts=100, actor_init=str(model_dir))
     train(ok, tmp_path / "run")  # no update happens (learning_starts > steps)
     from vinci_cli.model.store import load_model
 
     model = load_model(str(model_dir))
     actor = load_agent(tmp_path / "run").ddpg.actor
     assert torch.allclose(actor.cell.w_init, model.decoder.init.weight.t())
-    assert float(actor.offset_scale) == pytest.approx(20.0 / TINY.max_offset)
-    bad = TrainConfig(**{**base, "ddpg": DDPGConfig(dec_rnn_size=32, num_mixture=3,
-                                                    actor_init=str(model_dir))})
+    assert float(actor.offset_scale) == pytest.approx(20.0 / TINY.env.max_offset)
+    bad = ok.replace("ddpg", dec_rnn_size=32)
     with pytest.raises(InputError, match="dec_rnn_size=16"):
         train(bad, tmp_path / "bad")
 
@@ -291,8 +352,8 @@ def test_episodes_start_from_seed_shapes(tmp_path: Path, monkeypatch) -> None:
     from vinci_cli.rl import trainer
     from vinci_cli.sketch.shapes import seed_shape
 
-    cfg = TrainConfig(**{**TINY.__dict__, "episodes": 3, "seed_shapes": ("circle", "square")})
-    np.testing.assert_array_equal(cfg.episode_seed_strokes(3), seed_shape("square"))
+    cfg = tiny(episodes=3, seed_shapes=("circle", "square"), eval_every=10)
+    np.testing.assert_array_equal(cfg.train.episode_seed_strokes(3), seed_shape("square"))
     seen: list[int] = []
     real = trainer.run_episode
 
@@ -307,11 +368,13 @@ def test_episodes_start_from_seed_shapes(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(trainer, "run_episode", spy)
     train(cfg, tmp_path / "run")
     n_circle, n_square = len(seed_shape("circle")), len(seed_shape("square"))
-    assert seen == [n_circle, n_square, n_circle, n_circle]  # 3 training + 1 greedy eval
+    # 3 training episodes, the evaluation at the last, the best actor's sketch
+    assert seen == [n_circle, n_square, n_circle, n_circle, n_circle]
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["train"]["seed_shapes"] == ["circle", "square"]
     with pytest.raises(InputError, match="circle"):
-        TrainConfig(**{**TINY.__dict__, "seed_shapes": ("no-such-shape",)})
+        tiny(seed_shapes=("no-such-shape",))
+    # the best actor's greedy sketch is drawn again at the end: one more seeded episode
 
 
 def test_cli_train_seed_shape_option(tmp_path: Path, runner) -> None:

@@ -19,6 +19,14 @@ class InputError(VinciError, ValueError):
     exit_code = 2
 
 
+class FieldError(InputError):
+    """A configuration field holds a bad value; the config resolver names its source."""
+
+    def __init__(self, section: str, name: str, problem: str) -> None:
+        super().__init__(f"[{section}] {name}: {problem}")
+        self.section, self.name, self.problem = section, name, problem
+
+
 class DataFormatError(InputError):
     """A data file (npz, ndjson, sketch JSON, SVG) is missing, corrupt or holds bad values."""
 
@@ -46,3 +54,15 @@ class TrainingError(VinciError):
 
 class NotBuiltError(VinciError):
     """A feature that this version of Vinci does not provide yet."""
+
+
+def one_line(text: object) -> str:
+    """``text`` with every run of whitespace (newlines too) made one space: each error is
+    printed on one line, whatever a plugin or a library put in its message."""
+    return " ".join(str(text).split())
+
+
+def describe_error(exc: BaseException) -> str:
+    """``Type: message`` of a foreign exception, on one line (``Type`` alone when empty)."""
+    text = one_line(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -14,6 +14,8 @@ from vinci_cli import __version__
 from vinci_cli.cli import common, draw, models, pretrain, rewards, score, torrance, train
 
 app = typer.Typer(
+    # plain click help: rich mode shows a <bool> placeholder on flags and eats [brackets]
+    rich_markup_mode=None,
     name="vinci",
     cls=common.VinciGroup,
     help="Vinci: train, run and test creative sketching agents.",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass
 from enum import StrEnum
@@ -9,9 +10,10 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from typer.core import TyperGroup
 
-from vinci_cli.errors import VinciError
+from vinci_cli.errors import VinciError, one_line
 
 # soft_wrap keeps each error on one line whatever the terminal width.
 err_console = Console(stderr=True, soft_wrap=True, highlight=False)
@@ -115,20 +117,31 @@ class VinciGroup(TyperGroup):
 
 
 def _escape(text: str) -> str:
-    from rich.markup import escape
-
-    return escape(" ".join(text.split()))
+    return escape(one_line(text))
 
 
 def is_tty() -> bool:
     return sys.stderr.isatty()
 
 
-def not_built(what: str) -> None:
-    """Say plainly that a command is not part of this build (exit 1)."""
-    from vinci_cli.errors import NotBuiltError
+def default_of(cls: type, name: str) -> Any:
+    """The dataclass field's default, for help texts (the CLI never restates a default)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+    raise KeyError(name)
 
-    raise NotBuiltError(f"{what} is not built yet in this version of Vinci")
+
+def field_help(cls: type, name: str, text: str, preset: bool = False) -> str:
+    """``text`` plus ``[default: X]`` read from the dataclass (and that a reward's preset may
+    set it, for run options)."""
+    value = default_of(cls, name)
+    shown = "none" if value is None else ("()" if value == () else value)
+    tail = "; a reward's preset may change it" if preset else ""
+    return f"{text} [default: {shown}{tail}]"
 
 
 def step_progress(label: str, text: str | None = None, *, transient: bool = False,

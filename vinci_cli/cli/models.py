@@ -12,6 +12,8 @@ from rich.table import Table
 from vinci_cli.cli.common import console, err_console, is_tty
 
 models_app = typer.Typer(
+    # plain click help: rich mode shows a <bool> placeholder on flags and eats [brackets]
+    rich_markup_mode=None,
     name="models",
     help="The Sketch-RNN model store ($VINCI_HOME/models) and the embedded default model.",
     no_args_is_help=True,

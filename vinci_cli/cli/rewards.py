@@ -12,6 +12,8 @@ from rich.table import Table
 from vinci_cli.cli.common import console
 
 rewards_app = typer.Typer(
+    # plain click help: rich mode shows a <bool> placeholder on flags and eats [brackets]
+    rich_markup_mode=None,
     name="rewards",
     help="Reward plugins: list them, show one's options.",
     no_args_is_help=True,

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import json
 import math
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 import typer
 
-from vinci_cli.cli.common import DeviceChoice, console, err_console, step_progress
-from vinci_cli.errors import InputError
+from vinci_cli.cli.common import DeviceChoice, console, err_console, field_help, step_progress
+from vinci_cli.errors import InputError, one_line
+from vinci_cli.rl import trainer
+from vinci_cli.rl.config import TrainConfig, file_layer, flag_layer, load_run_config, resolve
+from vinci_cli.rl.ddpg import DDPGConfig
+from vinci_cli.rl.env import SketchEnvConfig
+from vinci_cli.sketch.shapes import seed_shape_names
 
 
 def parse_options(pairs: list[str] | None, flag: str = "--reward-opt") -> dict[str, str]:
@@ -36,6 +42,11 @@ def _env_options(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+class CheckpointChoice(StrEnum):
+    best = "best"
+    last = "last"
+
+
 def _progress() -> Any:
     # transient: an error or the summary line replaces it; a log file gets metrics.csv
     return step_progress("[bold]training", "latest {task.fields[latest]}  best {task.fields[best]}",
@@ -46,93 +57,148 @@ def _r(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:+.3f}"
 
 
+def _shape_names() -> str:
+    return ", ".join(seed_shape_names())
+
+
 def register(app: typer.Typer) -> None:
     @app.command("train")
     def train(
         reward: Annotated[str | None, typer.Option(
-            "--reward", help="Reward: a registered name (vinci rewards list), "
-            "module.path:attr or path/to/file.py:attr.")] = None,
-        episodes: Annotated[int | None, typer.Option("--episodes", min=1,
-                                                     help="Episodes to train.")] = None,
-        seed: Annotated[int | None, typer.Option("--seed", help="Master seed (a CPU run "
-                                                 "repeats exactly).")] = None,
+            "--reward", help=field_help(SketchEnvConfig, "reward", "Reward: a registered name "
+                                        "(vinci rewards list), module.path:attr or "
+                                        "path/to/file.py:attr; its preset applies "
+                                        "(vinci rewards show NAME)."))] = None,
+        episodes: Annotated[int | None, typer.Option(
+            "--episodes", min=1, help=field_help(TrainConfig, "episodes", "Episodes to train.",
+                                                 True))] = None,
+        seed: Annotated[int | None, typer.Option(
+            "--seed", min=0, help=field_help(TrainConfig, "seed", "Master seed (a CPU run "
+                                             "repeats exactly)."))] = None,
         run_dir: Annotated[Path | None, typer.Option(
-            "--run-dir", help="Where the run is written (default runs/train-REWARD-TIME).")] = None,
+            "--run-dir", help="Where the run is written [default: runs/train-REWARD-TIME].")
+        ] = None,
         config_file: Annotated[Path | None, typer.Option(
-            "--config", help="TOML file of TrainConfig/DDPGConfig fields (CLI wins).")] = None,
+            "--config", metavar="FILE", help="TOML file with [env], [ddpg] and [train] tables "
+            "(over the reward's preset; flags win).")] = None,
         reward_opt: Annotated[list[str] | None, typer.Option(
-            "--reward-opt", help="Reward option KEY=VALUE (repeatable).")] = None,
+            "--reward-opt", metavar="KEY=VALUE", help="Reward option (repeatable).")] = None,
         env_opt: Annotated[list[str] | None, typer.Option(
-            "--env-opt", help="Environment option KEY=VALUE (repeatable), e.g. "
-            "end_action=pen, encoder=bidirectional (docs/environment.md).")] = None,
+            "--env-opt", metavar="KEY=VALUE", help="Any [env] field (repeatable), e.g. "
+            "snap=true, encoder=bidirectional (docs/environment.md).")] = None,
         seed_shape: Annotated[list[str] | None, typer.Option(
-            "--seed-shape", help="Start episodes from this seed shape (repeatable: round "
-            "robin), e.g. circle; vinci draw --help lists them.")] = None,
-        max_strokes: Annotated[int | None, typer.Option("--max-strokes", min=1,
-                                                        help="Strokes per episode.")] = None,
+            "--seed-shape", metavar="NAME", help="Start episodes from this seed shape "
+            f"(repeatable: round robin): {_shape_names()}.")] = None,
+        max_strokes: Annotated[int | None, typer.Option(
+            "--max-strokes", min=1, help=field_help(SketchEnvConfig, "max_strokes",
+                                                    "Strokes per episode."))] = None,
         max_offset: Annotated[float | None, typer.Option(
-            "--max-offset", help="Largest |dx|, |dy| of a stroke in pixels.")] = None,
-        device: Annotated[DeviceChoice | None, typer.Option("--device",
-                                                            help="auto, cpu or cuda.")] = None,
-        actor_lr: Annotated[float | None, typer.Option("--actor-lr", help="Actor Adam lr.")] = None,
-        critic_lr: Annotated[float | None, typer.Option("--critic-lr",
-                                                        help="Critic Adam lr.")] = None,
-        batch_size: Annotated[int | None, typer.Option("--batch-size", help="Minibatch.")] = None,
-        tau: Annotated[float | None, typer.Option("--tau", help="Soft target update τ.")] = None,
-        gamma: Annotated[float | None, typer.Option("--gamma", help="Discount γ.")] = None,
+            "--max-offset", help=field_help(SketchEnvConfig, "max_offset",
+                                            "Largest |dx|, |dy| of a stroke in pixels."))
+        ] = None,
+        device: Annotated[DeviceChoice | None, typer.Option(
+            "--device", help=field_help(TrainConfig, "device", "Where the networks run."))
+        ] = None,
+        actor_lr: Annotated[float | None, typer.Option(
+            "--actor-lr", help=field_help(DDPGConfig, "actor_lr", "Actor Adam lr.", True))
+        ] = None,
+        critic_lr: Annotated[float | None, typer.Option(
+            "--critic-lr", help=field_help(DDPGConfig, "critic_lr", "Critic Adam lr.", True))
+        ] = None,
+        tau: Annotated[float | None, typer.Option(
+            "--tau", help=field_help(DDPGConfig, "tau", "Soft target update τ.", True))] = None,
+        gamma: Annotated[float | None, typer.Option(
+            "--gamma", help=field_help(DDPGConfig, "gamma", "Discount γ.", True))] = None,
         noise: Annotated[str | None, typer.Option(
-            "--noise", help="Exploration noise: ou or gaussian.")] = None,
+            "--noise", help=field_help(DDPGConfig, "noise", "Exploration noise: ou or gaussian.",
+                                       True))] = None,
         noise_sigma: Annotated[float | None, typer.Option(
-            "--noise-sigma", help="Noise σ in action units.")] = None,
+            "--noise-sigma", help=field_help(DDPGConfig, "noise_sigma",
+                                             "Noise σ in action units.", True))] = None,
+        noise_offset_sigma: Annotated[float | None, typer.Option(
+            "--noise-offset-sigma", help=field_help(
+                DDPGConfig, "noise_offset_sigma", "σ of the offsets in action units "
+                "(none: --noise-sigma).", True))] = None,
         noise_final_sigma: Annotated[float | None, typer.Option(
-            "--noise-final-sigma", help="σ at the last episode (linear decay).")] = None,
+            "--noise-final-sigma", help=field_help(DDPGConfig, "noise_final_sigma",
+                                                   "σ at the last episode (linear decay).",
+                                                   True))] = None,
+        offset_l2: Annotated[float | None, typer.Option(
+            "--offset-l2", help=field_help(DDPGConfig, "offset_l2", "Pull of the actor's "
+                                           "pre-tanh offsets towards zero.", True))] = None,
+        batch_size: Annotated[int | None, typer.Option(
+            "--batch-size", min=1, help=field_help(TrainConfig, "batch_size", "Minibatch.",
+                                                   True))] = None,
         learning_starts: Annotated[int | None, typer.Option(
-            "--learning-starts", help="Steps before the first update.")] = None,
+            "--learning-starts", min=0, help=field_help(TrainConfig, "learning_starts",
+                                                        "Steps before the first update.", True))
+        ] = None,
         train_freq: Annotated[int | None, typer.Option(
-            "--train-freq", help="Env steps between gradient phases.")] = None,
+            "--train-freq", min=1, help=field_help(TrainConfig, "train_freq",
+                                                   "Env steps between gradient phases.", True))
+        ] = None,
         gradient_steps: Annotated[int | None, typer.Option(
-            "--gradient-steps", help="Gradient steps per phase.")] = None,
+            "--gradient-steps", min=1, help=field_help(TrainConfig, "gradient_steps",
+                                                       "Gradient steps per phase.", True))
+        ] = None,
+        eval_every: Annotated[int | None, typer.Option(
+            "--eval-every", min=1, help=field_help(TrainConfig, "eval_every", "Episodes "
+                                                   "between greedy evaluations (the best is "
+                                                   "kept).", True))] = None,
         actor_init: Annotated[str | None, typer.Option(
-            "--actor-init", metavar="MODEL",
-            help="Initialise the actor from a pretrained Sketch-RNN decoder.")] = None,
+            "--actor-init", metavar="MODEL", help=field_help(
+                TrainConfig, "actor_init", "Initialise the actor from a pretrained "
+                "Sketch-RNN decoder.", True))] = None,
         resume: Annotated[Path | None, typer.Option(
-            "--resume", metavar="DIR", help="Continue the run in DIR (--episodes may raise "
-            "its total).")] = None,
+            "--resume", metavar="DIR", help="Continue the run in DIR as configured "
+            "(--episodes may raise its total).")] = None,
     ) -> None:
         """Train a DDPG sketching agent on a reward (the paper's experiments)."""
-        from vinci_cli.rl import trainer
-
-        ddpg_opts = dict(actor_lr=actor_lr, critic_lr=critic_lr, batch_size=batch_size, tau=tau,
-                         gamma=gamma, noise=noise, noise_sigma=noise_sigma,
-                         noise_final_sigma=noise_final_sigma, learning_starts=learning_starts,
-                         train_freq=train_freq, gradient_steps=gradient_steps,
-                         actor_init=actor_init)
-        train_opts: dict[str, Any] = dict(
-            reward=reward, episodes=episodes, seed=seed, max_strokes=max_strokes,
-            max_offset=max_offset, device=device.value if device is not None else None,
-            reward_options=parse_options(reward_opt) if reward_opt else None,
-            env_options=_env_options(env_opt) if env_opt else None,
-            seed_shapes=tuple(seed_shape) if seed_shape else None)
+        flags = {
+            "env": dict(reward=reward, max_strokes=max_strokes, max_offset=max_offset,
+                        reward_options=parse_options(reward_opt) if reward_opt else None,
+                        **(_env_options(env_opt) if env_opt else {})),
+            "ddpg": dict(actor_lr=actor_lr, critic_lr=critic_lr, tau=tau, gamma=gamma,
+                         noise=noise, noise_sigma=noise_sigma,
+                         noise_offset_sigma=noise_offset_sigma,
+                         noise_final_sigma=noise_final_sigma, offset_l2=offset_l2),
+            "train": dict(episodes=episodes, seed=seed, batch_size=batch_size,
+                          learning_starts=learning_starts, train_freq=train_freq,
+                          gradient_steps=gradient_steps, eval_every=eval_every,
+                          actor_init=actor_init,
+                          device=device.value if device is not None else None,
+                          seed_shapes=tuple(seed_shape) if seed_shape else None),
+        }
+        notes: list[str] = []
         if resume is not None:
-            extra = [k for k, v in {**ddpg_opts, **train_opts, "run_dir": run_dir,
-                                    "config": config_file}.items()
+            given = [k for s in flags.values() for k, v in s.items()
                      if v is not None and k not in ("episodes", "device")]
-            if extra:
+            given += [k for k, v in {"run_dir": run_dir, "config": config_file}.items()
+                      if v is not None]
+            if given:
                 raise InputError(f"--resume continues a run as configured; drop "
-                                 f"{', '.join('--' + k.replace('_', '-') for k in extra)}")
-            base = trainer.load_run_config(resume)
-            config = trainer.merge_config(base, {"episodes": episodes,
-                                                 "device": train_opts["device"]}, {})
-            target = resume
+                                 f"{', '.join('--' + k.replace('_', '-') for k in given)}")
+            config = load_run_config(resume, notes)
+            done = len(trainer.read_metrics(Path(resume) / "metrics.csv"))
+            if episodes is not None and episodes < done:
+                raise InputError(f"--episodes {episodes}: the run in {str(resume)!r} has "
+                                 f"already trained {done} episodes; --resume never shrinks a "
+                                 "run")
+            for name, value in (("episodes", episodes),
+                                ("device", flags["train"]["device"])):
+                if value is not None:
+                    config = config.replace("train", **{name: value})
+            target: Path = resume
         else:
-            base = (trainer.load_toml_config(config_file) if config_file is not None
-                    else trainer.TrainConfig())
-            config = trainer.merge_config(base, train_opts, ddpg_opts)
+            layers = [file_layer(config_file, notes)] if config_file is not None else []
+            config = resolve([*layers, flag_layer(flags)])
             target = run_dir or trainer.default_run_dir(config)
+            done = 0
+        for note in [*notes, *config.notes()]:
+            err_console.print(f"note: {one_line(note)}", markup=False)
         progress = _progress()
-        done = len(trainer.read_metrics(Path(resume) / "metrics.csv")) if resume else 0
-        task = progress.add_task("train", total=config.episodes, latest="-", best="-",
-                                 completed=min(done, config.episodes))
+        task = progress.add_task("train", total=config.train.episodes, latest="-", best="-",
+                                 completed=min(done, config.train.episodes))
 
         def on_episode(st: trainer.EpisodeStats) -> None:
             progress.update(task, completed=st.episode, latest=_r(st.final_reward),
@@ -144,10 +210,19 @@ def register(app: typer.Typer) -> None:
             err_console.print(f"interrupted: checkpoint saved; continue with "
                               f"vinci train --resume {summary.run_dir}", markup=False)
             raise typer.Exit(130)
+        took = f"{summary.session_wall_s:.1f} s"
+        if resume is not None:
+            took += f" (the run so far: {summary.wall_s:.1f} s)"
         console.print(
-            f"trained {summary.episodes} episodes on {summary.reward} in {summary.wall_s:.1f} s: "
-            f"final {_r(summary.final_reward)}, best {_r(summary.best_reward)}, "
-            f"greedy eval {_r(summary.eval_reward)} → {summary.run_dir}", markup=False)
+            f"trained {summary.episodes} episodes on {summary.reward} in {took}: "
+            f"final {_r(summary.final_reward)}, best {_r(summary.best_reward)}, greedy eval "
+            f"best {_r(summary.eval_reward)} (episode {summary.best_eval_episode}), last "
+            f"{_r(summary.final_eval_reward)} → {summary.run_dir}", markup=False)
+        if summary.updates == 0:
+            err_console.print(
+                f"note: no gradient step was taken (updates start after "
+                f"{config.train.learning_starts} steps): the agent is untrained and its "
+                "picture means nothing", markup=False)
 
     @app.command("evaluate")
     def evaluate(
@@ -160,13 +235,14 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option("--seed", help="Seed of the episode resets.")] = 0,
         output: Annotated[Path | None, typer.Option(
             "--output", "-o", help="Folder for the sketches (default RUN_DIR/eval).")] = None,
-        device: Annotated[DeviceChoice, typer.Option("--device", help="auto, cpu or cuda.")
+        device: Annotated[DeviceChoice, typer.Option("--device", help="Where the networks run.")
                           ] = DeviceChoice.cpu,
+        checkpoint: Annotated[CheckpointChoice, typer.Option(
+            "--checkpoint", help="best: the best greedy evaluation during training; last: "
+            "the final networks.")] = CheckpointChoice.best,
     ) -> None:
         """Run a trained agent's greedy target actor and report its rewards."""
-        from vinci_cli.rl import trainer
-
-        agent = trainer.load_agent(run_dir, device=device.value)
+        agent = trainer.load_agent(run_dir, device=device.value, checkpoint=checkpoint.value)
         env = agent.make_env()
         out_dir = output or Path(run_dir) / "eval"
         results = []
@@ -186,7 +262,8 @@ def register(app: typer.Typer) -> None:
         finals = np.array([r.final_reward for r in results])
         report = {
             "run_dir": str(run_dir), "policy": "random" if random else "greedy",
-            "reward": agent.config.reward, "episodes": episodes,
+            "reward": trainer.reward_name(agent.config), "checkpoint": agent.checkpoint,
+            "episodes": episodes,
             "mean": float(finals.mean()), "std": float(finals.std()),
             "min": float(finals.min()), "max": float(finals.max()),
             "mean_strokes": float(np.mean([r.steps for r in results])),

@@ -29,13 +29,13 @@ import sys
 import types
 import typing
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from vinci_cli.errors import InputError, PluginError
+from vinci_cli.errors import InputError, PluginError, describe_error
 from vinci_cli.sketch.view import Sketch
 
 GROUP = "vinci.rewards"
@@ -56,6 +56,8 @@ class RewardInfo:
     version: str | None
     status: Literal["ok", "broken"]
     error: str | None
+    preset: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """The settings the reward is meant to be trained with (``[env]``/``[ddpg]``/``[train]``)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -74,11 +76,6 @@ _NO_DEFAULT = inspect.Parameter.empty
 
 
 # --------------------------------------------------------------------------- the guard
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def check_value(plugin: str, value: Any) -> float:
@@ -118,7 +115,7 @@ class Reward:
         except PluginError:
             raise
         except Exception as exc:
-            raise PluginError(self.name, f"raised {_one_line(exc)}") from exc
+            raise PluginError(self.name, f"raised {describe_error(exc)}") from exc
         return check_value(self.name, value)
 
     def reset(self) -> None:
@@ -129,7 +126,7 @@ class Reward:
         try:
             reset()
         except Exception as exc:
-            raise PluginError(self.name, f"reset() raised {_one_line(exc)}") from exc
+            raise PluginError(self.name, f"reset() raised {describe_error(exc)}") from exc
 
     @property
     def components(self) -> dict[str, float] | None:
@@ -142,7 +139,7 @@ class Reward:
         except PluginError:
             raise
         except Exception as exc:
-            raise PluginError(self.name, f"bad last_components: {_one_line(exc)}") from exc
+            raise PluginError(self.name, f"bad last_components: {describe_error(exc)}") from exc
 
     def __repr__(self) -> str:
         return f"Reward({self.name!r}, options={self.options!r})"
@@ -183,7 +180,7 @@ def _load_entry_point(name: str, eps: list[md.EntryPoint]) -> Any:
     try:
         obj = eps[0].load()
     except Exception as exc:
-        raise PluginError(name, f"failed to import {eps[0].value}: {_one_line(exc)}") from exc
+        raise PluginError(name, f"failed to import {eps[0].value}: {describe_error(exc)}") from exc
     if not callable(obj):
         raise PluginError(name, f"{eps[0].value} is a {type(obj).__name__}, not callable")
     return obj
@@ -203,7 +200,7 @@ def _load_file(path: Path, attr: str, spec: str) -> Any:
         try:
             mspec.loader.exec_module(module)
         except Exception as exc:
-            raise PluginError(spec, f"failed to import {path}: {_one_line(exc)}") from exc
+            raise PluginError(spec, f"failed to import {path}: {describe_error(exc)}") from exc
         sys.modules[mod_name] = module
     return _get_attr(module, attr, spec)
 
@@ -214,9 +211,9 @@ def _load_module(module_name: str, attr: str, spec: str) -> Any:
     except ModuleNotFoundError as exc:
         if exc.name and (module_name == exc.name or module_name.startswith(exc.name + ".")):
             raise InputError(f"--reward {spec}: no module named {module_name!r}") from exc
-        raise PluginError(spec, f"failed to import {module_name}: {_one_line(exc)}") from exc
+        raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
     except Exception as exc:
-        raise PluginError(spec, f"failed to import {module_name}: {_one_line(exc)}") from exc
+        raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
     return _get_attr(module, attr, spec)
 
 
@@ -450,13 +447,13 @@ def _build(
         raise
     except ValueError as exc:
         if not kwargs:  # its own defaults fail: the plugin is broken, not the user's input
-            raise PluginError(name, f"factory raised {_one_line(exc)}") from exc
+            raise PluginError(name, f"factory raised {describe_error(exc)}") from exc
         given = ", ".join(f"{k}={v!r}" for k, v in options.items())
         raise InputError(
             f"--reward-opt {given} for reward {name!r}: {' '.join(str(exc).split())}"
         ) from exc
     except Exception as exc:
-        raise PluginError(name, f"factory raised {_one_line(exc)}") from exc
+        raise PluginError(name, f"factory raised {describe_error(exc)}") from exc
     if not callable(fn):
         raise PluginError(name, f"factory returned a {type(fn).__name__}, not a callable")
     return fn, kwargs
@@ -518,8 +515,42 @@ def _check(
         reason = exc.reason if isinstance(exc, PluginError) else str(exc)
         return RewardInfo(name, description, package, version, "broken", reason), obj
     except Exception as exc:  # a broken plugin never breaks the listing
-        return RewardInfo(name, description, package, version, "broken", _one_line(exc)), obj
-    return RewardInfo(name, description, package, version, "ok", None), obj
+        error = describe_error(exc)
+        return RewardInfo(name, description, package, version, "broken", error), obj
+    try:
+        preset = preset_of(name, obj)
+    except PluginError as exc:
+        return RewardInfo(name, description, package, version, "broken", exc.reason), obj
+    return RewardInfo(name, description, package, version, "ok", None, preset), obj
+
+
+PRESET_SECTIONS = ("env", "ddpg", "train")
+
+
+def preset_of(name: str, obj: Any) -> dict[str, dict[str, Any]]:
+    """The ``preset`` attribute of a reward factory or function, checked and copied:
+    ``{"env": {...}, "ddpg": {...}, "train": {...}}`` (any part may be missing)."""
+    preset = getattr(obj, "preset", None)
+    if preset is None:
+        return {}
+    if not isinstance(preset, Mapping):
+        raise PluginError(name, "preset must be a mapping of sections, "
+                          f"got {type(preset).__name__}")
+    out: dict[str, dict[str, Any]] = {}
+    for section, table in preset.items():
+        if section not in PRESET_SECTIONS:
+            raise PluginError(name, f"preset section {section!r} is not one of "
+                              f"{', '.join(PRESET_SECTIONS)}")
+        if not isinstance(table, Mapping) or not all(isinstance(k, str) for k in table):
+            raise PluginError(name, f"preset section {section!r} must map field names to values")
+        out[section] = dict(table)
+    return out
+
+
+def reward_preset(spec: str) -> dict[str, dict[str, Any]]:
+    """The preset of the reward ``spec`` names (a registered name, module:attr, file:attr)."""
+    name, obj, _, _ = resolve(spec)
+    return preset_of(name, obj)
 
 
 def _inspect(name: str, eps: list[md.EntryPoint]) -> RewardInfo:

@@ -13,11 +13,12 @@ Update (Algorithm 1): ``y = r + γ (1 − done) Q'(s', μ'(s'))``; the critic mi
 ``(y − Q(s, a))²``; the actor ascends ``Q(s, μ(s))``; targets track the online networks with
 ``θ' ← τ θ + (1 − τ) θ'``.
 
-For speed on a CPU (see :class:`DDPGAgent`): each network's parameters are views into one
-flat buffer (Adam is one fused kernel, the soft update one ``lerp_``), each LSTM step is two
-``addmm`` calls, the backward pass is written by hand so that only the needed products are
-computed (checked against autograd in the tests), and replay samples land in preallocated
-buffers. Soft update: Lillicrap et al. (2015), Algorithm 1, ``θ' ← τθ + (1 − τ)θ'``.
+Both losses are differentiated by autograd in one backward pass (see :class:`DDPGAgent`):
+the critic's first product is split into a state part and an action part, so the state part
+and ``h0`` are computed once for ``Q(s, a)`` and ``Q(s, μ(s))``, and the actor's half sees the
+critic's weights detached, so each loss reaches only its own network. Adam is PyTorch's fused
+kernel and the soft update one ``_foreach_lerp_``. A hand-written backward was 1.12× faster
+(docs/ddpg.md, benchmarks/bench_ddpg.py), too little for its 200 lines.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from vinci_cli.errors import InputError, ModelFormatError, TrainingError
+from vinci_cli.errors import FieldError, InputError, ModelFormatError, TrainingError
+from vinci_cli.model.lstm import lstm_update
 
 STROKE_DIM = 5
 ACTION_DIM = 5
@@ -50,10 +52,6 @@ class DDPGConfig:
     """Discount factor γ of the TD target."""
     tau: float = 0.01
     """Soft target update rate τ (θ' ← τθ + (1 − τ)θ')."""
-    batch_size: int = 64
-    """Minibatch size of each gradient step."""
-    buffer_size: int = 100_000
-    """Replay buffer capacity in transitions (a preallocated ring buffer)."""
     dec_rnn_size: int = 512
     """LSTM size of the actor (the Sketch-RNN decoder size) and of the critic."""
     num_mixture: int = 20
@@ -74,14 +72,6 @@ class DDPGConfig:
     noise_final_sigma: float | None = 0.02
     """σ reached at the end of training by linear decay (None: keep ``noise_sigma``), so that
     late episodes show what the policy draws rather than the noise."""
-    learning_starts: int = 256
-    """Environment steps collected before the first gradient step."""
-    train_freq: int = 1
-    """Environment steps between gradient phases (1 = per-step updates, Algorithm 1)."""
-    gradient_steps: int = 1
-    """Gradient steps per phase."""
-    actor_init: str | None = None
-    """Model spec (``store.load_model``) whose decoder initialises the actor, or None."""
     actor_weight_decay: float = 0.0
     """L2 weight decay of the actor optimiser."""
     critic_weight_decay: float = 0.0
@@ -108,27 +98,23 @@ class DDPGConfig:
     scale_factor / max_offset so small strokes match the pretrained decoder's pixels."""
 
     def __post_init__(self) -> None:
-        for name in ("actor_lr", "critic_lr", "batch_size", "buffer_size", "dec_rnn_size",
-                     "num_mixture", "train_freq", "gradient_steps", "offset_scale"):
+        for name in ("actor_lr", "critic_lr", "dec_rnn_size", "num_mixture", "offset_scale"):
             value = getattr(self, name)
             if value <= 0:
-                raise InputError(f"--{name.replace('_', '-')}: must be > 0, got {value}")
+                raise FieldError("ddpg", name, f"must be > 0, got {value}")
         if not 0.0 <= self.gamma <= 1.0:
-            raise InputError(f"--gamma: must be in [0, 1], got {self.gamma}")
+            raise FieldError("ddpg", "gamma", f"must be in [0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
-            raise InputError(f"--tau: must be in (0, 1], got {self.tau}")
+            raise FieldError("ddpg", "tau", f"must be in (0, 1], got {self.tau}")
         if self.noise not in ("ou", "gaussian"):
-            raise InputError(f"--noise: unknown noise {self.noise!r} (use ou or gaussian)")
-        if self.offset_l2_free < 0:
-            raise InputError(f"--offset-l2-free: must be >= 0, got {self.offset_l2_free}")
-        if self.noise_sigma < 0:
-            raise InputError(f"--noise-sigma: must be >= 0, got {self.noise_sigma}")
-        if self.noise_offset_sigma is not None and self.noise_offset_sigma < 0:
-            raise InputError(f"--noise-offset-sigma: must be >= 0, got {self.noise_offset_sigma}")
-        if self.noise_final_sigma is not None and self.noise_final_sigma < 0:
-            raise InputError(f"--noise-final-sigma: must be >= 0, got {self.noise_final_sigma}")
-        if self.learning_starts < 0:
-            raise InputError(f"--learning-starts: must be >= 0, got {self.learning_starts}")
+            raise FieldError("ddpg", "noise", f"unknown noise {self.noise!r} (use ou or gaussian)")
+        for name in ("offset_l2", "offset_l2_free", "noise_sigma", "noise_offset_sigma",
+                     "noise_final_sigma", "actor_weight_decay", "critic_weight_decay"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise FieldError("ddpg", name, f"must be >= 0, got {value}")
+        if self.grad_clip is not None and self.grad_clip <= 0:
+            raise FieldError("ddpg", "grad_clip", f"must be > 0, got {self.grad_clip}")
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -145,8 +131,8 @@ class _DecoderCell(nn.Module):
     """One Sketch-RNN decoder step from a z-initialised state: ``h1 = LSTM([x, z], tanh(Wz+b))``.
 
     Weights are stored as ``(in, out)`` so each step is ``addmm``; the layout is Sketch-RNN's
-    (``vinci_cli.model.sketch_rnn.LSTMCell``): gates in TensorFlow order ``i, j, f, o`` and the
-    forget bias (1.0) folded into the bias of the ``f`` block.
+    (:func:`vinci_cli.model.lstm.lstm_update`): gates in TensorFlow order ``i, j, f, o`` and
+    the forget bias (1.0) folded into the bias of the ``f`` block.
     """
 
     def __init__(self, z_size: int, in_size: int, hidden: int, gen: torch.Generator) -> None:
@@ -166,9 +152,7 @@ class _DecoderCell(nn.Module):
         hc = torch.tanh(torch.addmm(self.b_init, z, self.w_init))
         h0, c0 = hc.split(self.hidden, dim=1)
         gates = torch.addmm(self.b_gates, torch.cat((x, h0), dim=1), self.w_gates)
-        i, j, f, o = gates.chunk(4, dim=1)
-        c1 = torch.sigmoid(f) * c0 + torch.sigmoid(i) * torch.tanh(j)
-        return torch.sigmoid(o) * torch.tanh(c1)
+        return lstm_update(gates, c0, 0.0).h  # the forget bias is folded into b_gates
 
 
 class Actor(nn.Module):
@@ -194,25 +178,18 @@ class Actor(nn.Module):
         self.register_buffer("offset_scale", torch.tensor(float(config.offset_scale)))
 
     def forward(self, obs: Tensor) -> Tensor:
-        z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
-        h = self.cell(z, torch.cat((prev, z), dim=1))
-        out = torch.addmm(self.b_out, h, self.w_out)
-        m = self.num_mixture
-        pen, pi, mu = out[:, :3], out[:, 3 : 3 + m], out[:, 3 + m :].view(-1, 2, m)
-        j = pi.argmax(dim=1)
-        mu_j = mu.gather(2, j.view(-1, 1, 1).expand(-1, 2, 1)).squeeze(2)
-        return torch.cat((torch.tanh(self.preact(obs, mu_j)), 2.0 * torch.softmax(pen, 1) - 1.0), 1)
+        return self.act_and_preact(obs)[0]
 
-    def preact(self, obs: Tensor, mu_j: Tensor | None = None) -> Tensor:
-        """The offsets before the tanh, ``k·μ[j]`` (what ``offset_l2`` penalises)."""
-        if mu_j is None:
-            z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
-            out = torch.addmm(self.b_out, self.cell(z, torch.cat((prev, z), dim=1)), self.w_out)
-            m = self.num_mixture
-            j = out[:, 3 : 3 + m].argmax(dim=1)
-            mu = out[:, 3 + m :].view(-1, 2, m)
-            mu_j = mu.gather(2, j.view(-1, 1, 1).expand(-1, 2, 1)).squeeze(2)
-        return self.offset_scale * mu_j
+    def act_and_preact(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """The action and the offsets before the tanh, ``u = k·μ[j]`` (what ``offset_l2``
+        penalises)."""
+        z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
+        out = torch.addmm(self.b_out, self.cell(z, torch.cat((prev, z), dim=1)), self.w_out)
+        m = self.num_mixture
+        j = out[:, 3 : 3 + m].argmax(dim=1)
+        mu = out[:, 3 + m :].view(-1, 2, m).gather(2, j.view(-1, 1, 1).expand(-1, 2, 1))
+        u = self.offset_scale * mu.squeeze(2)
+        return torch.cat((torch.tanh(u), 2.0 * torch.softmax(out[:, :3], 1) - 1.0), 1), u
 
 
 class Critic(nn.Module):
@@ -231,6 +208,27 @@ class Critic(nn.Module):
         z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
         h = self.cell(z, torch.cat((prev, z, action), dim=1))
         return torch.addmm(self.b_out, h, self.w_out).squeeze(1)
+
+    def q_pair(self, obs: Tensor, action: Tensor, policy_action: Tensor) -> tuple[Tensor, Tensor]:
+        """``Q(s, a)`` and ``Q(s, μ(s))`` in one pass, the same values as two ``forward`` calls.
+
+        The first product is split by input rows: ``[prev, z]`` and ``h0`` (shared by both)
+        are multiplied once, the 5 action rows twice. In ``Q(s, μ(s))`` the critic's weights
+        and shared terms are detached, so the actor loss reaches the actor alone, while its
+        gradient still flows to ``μ(s)`` through the action rows (∂Q/∂a, 5 columns).
+        """
+        cell, b = self.cell, obs.shape[0]
+        h = cell.hidden
+        z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
+        h0, c0 = torch.tanh(torch.addmm(cell.b_init, z, cell.w_init)).split(h, 1)
+        w_s, w_a, w_h = cell.w_gates.split([STROKE_DIM + self.z_size, ACTION_DIM, h], 0)
+        shared = torch.addmm(cell.b_gates, torch.cat((prev, z), 1), w_s).addmm(h0, w_h)
+        gates = torch.cat((torch.addmm(shared, action, w_a),
+                           torch.addmm(shared.detach(), policy_action, w_a.detach())), 0)
+        h1 = lstm_update(gates, torch.cat((c0, c0.detach()), 0), 0.0).h
+        q = torch.addmm(self.b_out, h1[:b], self.w_out).squeeze(1)
+        q_pi = torch.addmm(self.b_out.detach(), h1[b:], self.w_out.detach()).squeeze(1)
+        return q, q_pi
 
 
 # ---------------------------------------------------------------- replay buffer and noise
@@ -390,106 +388,19 @@ def _excess(u: Tensor, free: float) -> Tensor:
     return u if free <= 0.0 else u - u.clamp(-free, free)
 
 
-def soft_update(target: list[Tensor], online: list[Tensor], tau: float) -> None:
-    """θ' ← τθ + (1 − τ)θ' (Lillicrap et al. 2015, Algorithm 1), in place on ``target``."""
-    torch._foreach_lerp_(target, online, tau)
-
-
 def td_target(reward: Tensor, done: Tensor, next_q: Tensor, gamma: float) -> Tensor:
     """``y = r + γ (1 − done) Q'(s', μ'(s'))`` (Algorithm 1)."""
     return reward + gamma * (1.0 - done) * next_q
 
 
-def _flatten_parameters(module: nn.Module) -> Tensor:
-    """Move ``module``'s parameters into one flat buffer (each becomes a view of it)."""
-    params = list(module.parameters())
-    ref = params[0]
-    flat = torch.zeros(sum(p.numel() for p in params), dtype=ref.dtype, device=ref.device)
-    offset = 0
-    for p in params:
-        n = p.numel()
-        flat[offset : offset + n].copy_(p.data.reshape(-1))
-        p.data = flat[offset : offset + n].view_as(p)
-        offset += n
-    return flat
-
-
-def _views(module: nn.Module, flat: Tensor) -> dict[str, Tensor]:
-    """Views of ``flat`` laid out like ``module``'s (flattened) parameters, by name."""
-    out, offset = {}, 0
-    for name, p in module.named_parameters():
-        out[name] = flat[offset : offset + p.numel()].view_as(p)
-        offset += p.numel()
-    return out
-
-
-class _CellCache(NamedTuple):
-    xin: Tensor  # [x, h0]
-    hc: Tensor  # tanh(W z + b) = [h0, c0]
-    act: Tensor  # gate activations σ(i), tanh(j), σ(f), σ(o)
-    tc: Tensor  # tanh(c1)
-    h1: Tensor
-
-
-def _cell_forward(p: dict[str, Tensor], z: Tensor, x: Tensor, hidden: int) -> _CellCache:
-    """The decoder step of :class:`_DecoderCell`, keeping what the backward pass needs."""
-    hc = torch.addmm(p["cell.b_init"], z, p["cell.w_init"]).tanh_()
-    xin = torch.cat((x, hc[:, :hidden]), 1)
-    return _cell_gates(xin, hc, torch.addmm(p["cell.b_gates"], xin, p["cell.w_gates"]), hidden)
-
-
-def _cell_gates(xin: Tensor, hc: Tensor, gates: Tensor, hidden: int) -> _CellCache:
-    act = torch.sigmoid(gates)
-    act[:, hidden : 2 * hidden] = torch.tanh(gates[:, hidden : 2 * hidden])
-    si, tj, sf, so = act.split(hidden, 1)
-    c1 = sf * hc[:, hidden:] + si * tj
-    tc = c1.tanh_()
-    return _CellCache(xin, hc, act, tc, so * tc)
-
-
-def _cell_backward(cache: _CellCache, dh1: Tensor, hidden: int) -> tuple[Tensor, Tensor]:
-    """(dG, dc0) of the gates pre-activations and the initial cell state from dh1."""
-    si, tj, sf, so = cache.act.split(hidden, 1)
-    c0 = cache.hc[:, hidden:]
-    dc1 = dh1 * so * (1.0 - cache.tc * cache.tc)
-    d_act = torch.empty_like(cache.act)
-    di, dj, df, do = d_act.split(hidden, 1)
-    torch.mul(dc1, tj, out=di)
-    torch.mul(dc1, si, out=dj)
-    torch.mul(dc1, c0, out=df)
-    torch.mul(dh1, cache.tc, out=do)
-    # σ' = σ(1 − σ) for i, f, o; tanh' = 1 − tanh² for j
-    deriv = cache.act * (1.0 - cache.act)
-    deriv[:, hidden : 2 * hidden] = 1.0 - tj * tj
-    return d_act.mul_(deriv), dc1 * sf
-
-
-def _cell_weight_grads(p: dict[str, Tensor], g: dict[str, Tensor], cache: _CellCache,
-                       z: Tensor, d_gates: Tensor, dc0: Tensor, hidden: int) -> None:
-    """Weight gradients of the cell into the views ``g`` (written with ``out=``)."""
-    torch.mm(cache.xin.t(), d_gates, out=g["cell.w_gates"])
-    torch.sum(d_gates, 0, out=g["cell.b_gates"])
-    n_in = cache.xin.shape[1] - hidden
-    d_hc = torch.empty_like(cache.hc)
-    torch.mm(d_gates, p["cell.w_gates"][n_in:].t(), out=d_hc[:, :hidden])
-    d_hc[:, hidden:] = dc0
-    d_hc.mul_(1.0 - cache.hc * cache.hc)
-    torch.mm(z.t(), d_hc, out=g["cell.w_init"])
-    torch.sum(d_hc, 0, out=g["cell.b_init"])
-
-
 class DDPGAgent:
     """Actor, critic, their targets and optimisers; ``update`` is one Algorithm-1 step.
 
-    Each network's parameters live in one flat buffer (``actor_flat`` …) so that the Adam
-    step, gradient clipping and the soft target update are a few vector ops. ``update`` uses
-    a hand-written backward pass (checked against autograd in the tests by
-    :meth:`reference_gradients`) that skips work autograd would do: the critic's shared
-    ``z`` and previous-stroke terms are computed once for ``Q(s, a)`` and ``Q(s, μ(s))``, and
-    the actor's gradient through the critic needs only ``∂Q/∂a`` (5 columns), not the
-    critic's full input gradient. Adam is PyTorch's fused kernel over each flat buffer. Both
-    gradients are taken at the current networks
-    (critic and actor step together), then the targets move.
+    Both gradients are taken at the current networks, the critic's before its own step
+    (critic and actor step together, as in Lillicrap et al.'s Algorithm 1 and SB3's TD3
+    with policy delay 1 read literally), then the targets move. One backward pass serves
+    both losses (:meth:`Critic.q_pair`); Adam is the fused kernel over each network's
+    parameters and the soft update one ``_foreach_lerp_``.
     """
 
     def __init__(self, obs_dim: int, config: DDPGConfig, seed: int,
@@ -506,27 +417,19 @@ class DDPGAgent:
         self.critic_target = Critic(self.z_size, config, gen)
         for net in self._nets().values():
             net.to(self.device)
-            net.requires_grad_(False)  # gradients are computed by hand (see update)
-        self.actor_flat = _flatten_parameters(self.actor)
-        self.critic_flat = _flatten_parameters(self.critic)
-        self.actor_target_flat = _flatten_parameters(self.actor_target)
-        self.critic_target_flat = _flatten_parameters(self.critic_target)
-        self.actor_target_flat.copy_(self.actor_flat)
-        self.critic_target_flat.copy_(self.critic_flat)
-        self.actor_grad = torch.zeros_like(self.actor_flat)
-        self.critic_grad = torch.zeros_like(self.critic_flat)
-        # one fused Adam kernel per network over its flat buffer (a single memory pass)
-        self.actor_flat.grad, self.critic_flat.grad = self.actor_grad, self.critic_grad
-        self.actor_opt = torch.optim.Adam([self.actor_flat], lr=config.actor_lr,
-                                          weight_decay=config.actor_weight_decay, fused=True)
-        self.critic_opt = torch.optim.Adam([self.critic_flat], lr=config.critic_lr,
-                                           weight_decay=config.critic_weight_decay, fused=True)
-        self._pa = _views(self.actor, self.actor_flat)
-        self._pc = _views(self.critic, self.critic_flat)
-        self._pat = _views(self.actor_target, self.actor_target_flat)
-        self._pct = _views(self.critic_target, self.critic_target_flat)
-        self._ga = _views(self.actor, self.actor_grad)
-        self._gc = _views(self.critic, self.critic_grad)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = list(self.critic.parameters())
+        self._targets = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        self._onlines = [*self.actor_params, *self.critic_params]
+        fused = self.device.type in ("cpu", "cuda")
+        self.actor_opt = torch.optim.Adam(self.actor_params, lr=config.actor_lr,
+                                          weight_decay=config.actor_weight_decay, fused=fused)
+        self.critic_opt = torch.optim.Adam(self.critic_params, lr=config.critic_lr,
+                                           weight_decay=config.critic_weight_decay, fused=fused)
         self.updates = 0
 
     # -- acting
@@ -538,103 +441,32 @@ class DDPGAgent:
         return net(x)[0].cpu().numpy()
 
     # -- learning
-    def _actor_forward(self, p: dict[str, Tensor], obs: Tensor
-                       ) -> tuple[Tensor, _CellCache, Tensor, Tensor]:
-        zs, h, m = self.z_size, self.config.dec_rnn_size, self.config.num_mixture
-        z, prev = obs[:, :zs], obs[:, zs:]
-        cache = _cell_forward(p, z, torch.cat((prev, z), 1), h)
-        out = torch.addmm(p["b_out"], cache.h1, p["w_out"])
-        j = out[:, 3 : 3 + m].argmax(1)
-        mu = out[:, 3 + m :].view(-1, 2, m).gather(2, j.view(-1, 1, 1).expand(-1, 2, 1))
-        u = self.actor.offset_scale * mu.squeeze(2)
-        probs = torch.softmax(out[:, :3], 1)
-        return torch.cat((torch.tanh(u), 2.0 * probs - 1.0), 1), cache, probs, j, u
-
-    @torch.no_grad()
-    def compute_gradients(self, batch: Batch) -> UpdateResult:
-        """Critic and actor loss gradients into ``critic_grad`` / ``actor_grad`` (by hand).
+    def losses(self, batch: Batch) -> tuple[Tensor, Tensor]:
+        """(critic loss, actor loss) at the current networks, differentiable.
 
         Critic: ``L = mean (Q(s, a) − y)²`` with ``y`` from the target networks; actor:
-        ``J = −mean Q(s, μ(s)) + λ·mean‖u‖²`` (the deterministic policy gradient of
-        Algorithm 1, plus the ``offset_l2`` penalty on the pre-tanh offsets ``u``).
+        ``J = −mean Q(s, μ(s)) + λ·mean‖max(|u| − free, 0)‖²`` (the deterministic policy
+        gradient of Algorithm 1 plus the ``offset_l2`` penalty on the pre-tanh offsets).
         """
-        cfg, dev = self.config, self.device
-        obs, act, rew, nobs, done = (t.to(dev, non_blocking=True) for t in batch)
-        b, h, zs, m = obs.shape[0], cfg.dec_rnn_size, self.z_size, cfg.num_mixture
-        pa, pc, ga, gc = self._pa, self._pc, self._ga, self._gc
-        # y = r + γ (1 − done) Q'(s', μ'(s'))
-        next_a = self._actor_forward(self._pat, nobs)[0]
-        zn, prevn = nobs[:, :zs], nobs[:, zs:]
-        qn = torch.addmm(self._pct["b_out"], _cell_forward(
-            self._pct, zn, torch.cat((prevn, zn, next_a), 1), h).h1, self._pct["w_out"])
-        y = td_target(rew, done, qn.squeeze(1), cfg.gamma)
-        # μ(s)
-        a_pi, a_cache, probs, j, u = self._actor_forward(pa, obs)
-        # Q(s, a) and Q(s, μ(s)) in one pass: the z, previous-stroke and h0 terms are shared
-        z, prev = obs[:, :zs], obs[:, zs:]
-        hc = torch.addmm(pc["cell.b_init"], z, pc["cell.w_init"]).tanh_()
-        w_g = pc["cell.w_gates"]
-        n_s = STROKE_DIM + zs  # rows of w_gates for [prev, z]; then action; then h0
-        xs = torch.cat((prev, z), 1)
-        shared = torch.addmm(pc["cell.b_gates"], xs, w_g[:n_s])
-        shared.addmm_(hc[:, :h], w_g[n_s + ACTION_DIM :])
-        acts = torch.cat((act, a_pi), 0)
-        gates = torch.addmm(shared.repeat(2, 1), acts, w_g[n_s : n_s + ACTION_DIM])
-        xin = torch.cat((xs.repeat(2, 1), acts, hc[:, :h].repeat(2, 1)), 1)
-        c_cache = _cell_gates(xin, hc.repeat(2, 1), gates, h)
-        q = torch.addmm(pc["b_out"], c_cache.h1, pc["w_out"]).squeeze(1)
-        q_data, q_pi = q[:b], q[b:]
-        critic_loss = torch.mean((q_data - y) ** 2)
-        lam = cfg.offset_l2
-        ex = _excess(u, cfg.offset_l2_free)
-        actor_loss = -q_pi.mean() + lam * (ex * ex).sum(1).mean()
-        # ∂/∂q: 2(q − y)/B for the critic loss, −1/B for the actor loss
-        dq = torch.cat((2.0 * (q_data - y) / b, torch.full_like(q_pi, -1.0 / b)))
-        dh1 = dq[:, None] * pc["w_out"][:, 0][None, :]
-        d_gates, dc0 = _cell_backward(c_cache, dh1, h)
-        # critic weights: the first half (critic loss) only
-        torch.mm(c_cache.h1[:b].t(), dq[:b, None], out=gc["w_out"])
-        gc["b_out"].fill_(float(dq[:b].sum()))
-        half = _CellCache(xin[:b], hc, c_cache.act[:b], c_cache.tc[:b], c_cache.h1[:b])
-        _cell_weight_grads(pc, gc, half, z, d_gates[:b], dc0[:b], h)
-        # ∂Q/∂a at a = μ(s): only the action rows of the critic's input gradient
-        da = d_gates[b:] @ w_g[n_s : n_s + ACTION_DIM].t()
-        # back through the actor's deterministic head
-        d_out = torch.zeros(b, 3 + 3 * m, device=dev, dtype=obs.dtype)
-        off = a_pi[:, :2]
-        d_mu = (da[:, :2] * (1.0 - off * off) + (2.0 * lam / b) * ex) * self.actor.offset_scale
-        d_out.scatter_(1, (3 + m + j).view(-1, 1), d_mu[:, :1])
-        d_out.scatter_(1, (3 + 2 * m + j).view(-1, 1), d_mu[:, 1:])
-        dp = 2.0 * da[:, 2:]
-        d_out[:, :3] = probs * (dp - (probs * dp).sum(1, keepdim=True))
-        torch.mm(a_cache.h1.t(), d_out, out=ga["w_out"])
-        torch.sum(d_out, 0, out=ga["b_out"])
-        d_gates_a, dc0_a = _cell_backward(a_cache, d_out @ pa["w_out"].t(), h)
-        _cell_weight_grads(pa, ga, a_cache, z, d_gates_a, dc0_a, h)
-        return UpdateResult(float(actor_loss), float(critic_loss))
-
-    def reference_gradients(self, batch: Batch) -> tuple[UpdateResult, Tensor, Tensor]:
-        """The same losses and flat gradients by autograd (for testing ``compute_gradients``)."""
         cfg = self.config
-        obs, act, rew, nobs, done = (t.to(self.device) for t in batch)
+        obs, act, rew, nobs, done = (t.to(self.device, non_blocking=True) for t in batch)
         with torch.no_grad():
-            y = td_target(rew, done, self.critic_target(nobs, self.actor_target(nobs)), cfg.gamma)
-        pa, pc = list(self.actor.parameters()), list(self.critic.parameters())
-        for p in (*pa, *pc):
-            p.requires_grad_(True)
-        try:
-            critic_loss = torch.mean((self.critic(obs, act) - y) ** 2)
-            gc = torch.autograd.grad(critic_loss, pc)
-            ex = _excess(self.actor.preact(obs), cfg.offset_l2_free)
-            actor_loss = (-self.critic(obs, self.actor(obs)).mean()
-                          + cfg.offset_l2 * (ex * ex).sum(1).mean())
-            ga = torch.autograd.grad(actor_loss, pa)
-        finally:
-            for p in (*pa, *pc):
-                p.requires_grad_(False)
-        flat = lambda gs: torch.cat([g.reshape(-1) for g in gs])  # noqa: E731
-        return (UpdateResult(float(actor_loss.detach()), float(critic_loss.detach())),
-                flat(ga), flat(gc))
+            next_q = self.critic_target(nobs, self.actor_target(nobs))
+            y = td_target(rew, done, next_q, cfg.gamma)
+        a_pi, u = self.actor.act_and_preact(obs)
+        q, q_pi = self.critic.q_pair(obs, act, a_pi)
+        ex = _excess(u, cfg.offset_l2_free)
+        return torch.mean((q - y) ** 2), -q_pi.mean() + cfg.offset_l2 * (ex * ex).sum(1).mean()
+
+    def compute_gradients(self, batch: Batch) -> UpdateResult:
+        """Both losses' gradients into the parameters' ``.grad`` (one backward pass)."""
+        critic_loss, actor_loss = self.losses(batch)
+        params = [*self.critic_params, *self.actor_params]
+        # the losses reach disjoint networks (q_pair detaches), so one sum gives both
+        grads = torch.autograd.grad(critic_loss + actor_loss, params)
+        for p, g in zip(params, grads, strict=True):
+            p.grad = g
+        return UpdateResult(float(actor_loss.detach()), float(critic_loss.detach()))
 
     def update(self, batch: Batch) -> UpdateResult:
         """One DDPG step: both gradients, clipping, Adam, then ``θ' ← τθ + (1 − τ)θ'``."""
@@ -645,29 +477,34 @@ class DDPGAgent:
                 f"DDPG diverged at update {self.updates + 1} (actor loss {res.actor_loss}, "
                 f"critic loss {res.critic_loss}); lower --actor-lr / --critic-lr"
             )
-        with torch.no_grad():
-            for grad, opt in ((self.critic_grad, self.critic_opt),
-                              (self.actor_grad, self.actor_opt)):
-                if cfg.grad_clip is not None:
-                    norm = float(torch.linalg.vector_norm(grad))
-                    if norm > cfg.grad_clip:
-                        grad.mul_(cfg.grad_clip / (norm + 1e-6))
-                opt.step()
-            self.actor_target_flat.lerp_(self.actor_flat, cfg.tau)
-            self.critic_target_flat.lerp_(self.critic_flat, cfg.tau)
+        if cfg.grad_clip is not None:  # a norm clip per network
+            nn.utils.clip_grad_norm_(self.critic_params, cfg.grad_clip, foreach=True)
+            nn.utils.clip_grad_norm_(self.actor_params, cfg.grad_clip, foreach=True)
+        self.critic_opt.step()
+        self.actor_opt.step()
+        with torch.no_grad():  # Lillicrap et al. (2015), Algorithm 1: θ' ← τθ + (1 − τ)θ'
+            torch._foreach_lerp_(self._targets, self._onlines, cfg.tau)
         self.updates += 1
         return res
 
     # -- state
+    def _optimisers(self) -> dict[str, tuple[torch.optim.Optimizer, nn.Module]]:
+        return {"actor_opt": (self.actor_opt, self.actor),
+                "critic_opt": (self.critic_opt, self.critic)}
+
+    def weight_tensors(self) -> dict[str, Tensor]:
+        """The four networks' weights alone (what drawing with the agent needs)."""
+        return {f"{prefix}.{k}": v.detach().cpu().clone().contiguous()
+                for prefix, net in self._nets().items() for k, v in net.state_dict().items()}
+
     def state_tensors(self) -> dict[str, Tensor]:
-        """Every network weight and Adam moment, flat names → tensors (for safetensors)."""
-        out: dict[str, Tensor] = {}
-        for prefix, net in self._nets().items():
-            for k, v in net.state_dict().items():
-                out[f"{prefix}.{k}"] = v.detach().cpu().clone().contiguous()
-        for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt)):
-            for k, v in opt.state[opt.param_groups[0]["params"][0]].items():
-                out[f"{prefix}.{k}"] = v.detach().cpu().clone().reshape(v.shape)
+        """Every network weight and Adam moment, flat names → tensors (for safetensors):
+        ``actor.cell.w_init`` …, ``actor_opt.cell.w_init.exp_avg`` …"""
+        out = self.weight_tensors()
+        for prefix, (opt, net) in self._optimisers().items():
+            for name, param in net.named_parameters():
+                for k, v in opt.state.get(param, {}).items():
+                    out[f"{prefix}.{name}.{k}"] = v.detach().cpu().clone().reshape(v.shape)
         return out
 
     def load_state_tensors(self, tensors: dict[str, Tensor], weights_only: bool = False) -> None:
@@ -685,15 +522,20 @@ class DDPGAgent:
                         raise ModelFormatError(
                             f"checkpoint tensor {prefix}.{k} has shape {tuple(src.shape)}, "
                             f"the agent expects {tuple(v.shape)}")
-                    v.copy_(src)  # in place: the parameters stay views of the flat buffers
+                    v.copy_(src)  # in place: the optimisers keep their parameters
             if weights_only:
                 return
-            for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt)):
-                flat = opt.param_groups[0]["params"][0]
-                state = {k.split(".", 1)[1]: v.to(flat.device).clone()
-                         for k, v in tensors.items() if k.startswith(prefix + ".")}
-                if state:  # Adam keeps the tensors it is given: clones, never aliases
-                    opt.state[flat] = state
+            for prefix, (opt, net) in self._optimisers().items():
+                for name, param in net.named_parameters():
+                    key = f"{prefix}.{name}."
+                    state = {k[len(key):]: v.to(param.device).clone()
+                             for k, v in tensors.items() if k.startswith(key)}
+                    if not state and any(k.startswith(prefix + ".") for k in tensors):
+                        raise ModelFormatError(
+                            f"checkpoint has no Adam state for {prefix}.{name} (a checkpoint "
+                            "of an older Vinci cannot be resumed; its weights still load)")
+                    if state:  # Adam keeps the tensors it is given: clones, never aliases
+                        opt.state[param] = state
 
     def _nets(self) -> dict[str, nn.Module]:
         return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
@@ -706,9 +548,7 @@ class DDPGAgent:
         Raises :class:`InputError` naming the first tensor whose shape does not match.
         """
         init_actor_from_sketch_rnn(self.actor, model, max_offset)
-        with torch.no_grad():
-            self.actor_target_flat.copy_(self.actor_flat)
-            self.actor_target.offset_scale.copy_(self.actor.offset_scale)
+        self.actor_target.load_state_dict(self.actor.state_dict())
 
 
 def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> None:
@@ -743,7 +583,7 @@ def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> N
               ("decoder.output.weight", dec.output.weight, (3 + 6 * m, hidden)))
     for name, t, shape in checks:
         if tuple(t.shape) != shape:
-            raise InputError(f"--actor-init: {name} has shape {tuple(t.shape)}, the actor "
+            raise FieldError("ddpg", "actor_init", f"{name} has shape {tuple(t.shape)}, the actor "
                              f"needs {shape}")
     n_out = 3 + 3 * m  # split_output layout: pen(3), π, μx, μy, log σx, log σy, ρ
     with torch.no_grad():
@@ -763,14 +603,14 @@ class FlopCount(NamedTuple):
     """Matmul FLOPs (2·M·N·K per product) of one update."""
 
     performed: int
-    """What :meth:`DDPGAgent.compute_gradients` actually multiplies."""
+    """What :meth:`DDPGAgent.compute_gradients` multiplies (the split critic product)."""
     textbook: int
     """What a plain autograd update (separate passes, full input gradients) multiplies."""
 
 
-def matmul_flops_per_update(obs_dim: int, config: DDPGConfig) -> FlopCount:
-    """Matmul FLOPs of one :meth:`DDPGAgent.update` at batch ``config.batch_size``."""
-    b, h, m = config.batch_size, config.dec_rnn_size, config.num_mixture
+def matmul_flops_per_update(obs_dim: int, config: DDPGConfig, batch_size: int) -> FlopCount:
+    """Matmul FLOPs of one :meth:`DDPGAgent.update` at batch ``batch_size``."""
+    b, h, m = batch_size, config.dec_rnn_size, config.num_mixture
     z, s, a, o = obs_dim - STROKE_DIM, STROKE_DIM, ACTION_DIM, 3 + 3 * config.num_mixture
     actor = z * 2 * h + (s + z + h) * 4 * h + h * o
     critic = z * 2 * h + (s + z + a + h) * 4 * h + h

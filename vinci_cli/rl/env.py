@@ -25,7 +25,7 @@ import torch
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError
+from vinci_cli.errors import FieldError, InputError, ModelNotFoundError, NotBuiltError
 from vinci_cli.model.lstm import lstm_update
 from vinci_cli.rewards.registry import Reward, load_reward
 from vinci_cli.sketch.raster import PEN_DOWN, PEN_END, PEN_UP, Canvas, downsample
@@ -106,6 +106,10 @@ class SketchEnvConfig:
     model's ``scale_factor`` (the units the Sketch-RNN decoder reads), or ``max_offset``
     without a model."""
 
+    model: str | None = None
+    """The encoder's Sketch-RNN: a model-store name, a model folder or a ``.gen.json`` path;
+    None = the embedded default (``SketchEnv(model=...)`` also takes a loaded model)."""
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_options", MappingProxyType(dict(self.reward_options)))
         checks = [
@@ -129,12 +133,7 @@ class SketchEnvConfig:
         ]
         for name, ok, what in checks:
             if not ok:
-                raise InputError(f"SketchEnvConfig.{name}={getattr(self, name)!r}: {what}")
-
-    @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> SketchEnvConfig:
-        """Build from keyword arguments; ``None`` keeps a default, unknown keys are an error."""
-        return cls().with_overrides(**kwargs)
+                raise FieldError("env", name, f"{what}, got {getattr(self, name)!r}")
 
     def with_overrides(self, **kwargs: Any) -> SketchEnvConfig:
         """A copy with the given fields replaced (``None`` = keep)."""
@@ -403,6 +402,7 @@ class SketchEnv(gym.Env):
         cfg = (config or SketchEnvConfig()).with_overrides(**options)
         self.config = cfg
 
+        model = cfg.model if model is None else model
         if cfg.encoder == "none":
             self.model = None if model is None or isinstance(model, str) else model
             self._encoder: _Encoder = _NoEncoder()
