@@ -35,7 +35,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from vinci_cli.model import store
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
     from vinci_cli.rewards import Sketch, load_reward
     from vinci_cli.sketch.shapes import seed_shape
 

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vinci_cli.model.sketch_rnn import IncrementalScorer, ScoringBank, SketchRNN, sample, sketch_nll
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import IncrementalScorer, ScoringBank, sketch_nll
+from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 
 ROOT = Path(__file__).resolve().parents[1]

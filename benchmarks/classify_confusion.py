@@ -3,7 +3,7 @@
     python benchmarks/classify_confusion.py [--per-class 10] [--out runs/classify_confusion.png]
 
 Samples ``--per-class`` sketches from each shared sketch-rnn-js model (batched, τ = 0.5,
-seeded), scores every sample under all models with :func:`vinci_cli.model.sketch_rnn.ScoringBank`
+seeded), scores every sample under all models with :class:`vinci_cli.model.scoring.ScoringBank`
 and assigns it the class of the lowest per-step NLL. Prints the accuracy, a per-class table
 and the confusion matrix (markdown), and writes the confusion heatmap as a PNG.
 """
@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vinci_cli.model.sketch_rnn import ScoringBank, sample
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import ScoringBank
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -80,7 +80,7 @@ def models() -> dict[str, torch.nn.Module]:
 
 @pytest.fixture(scope="module")
 def samples(models) -> dict[str, list[np.ndarray]]:
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
 
     return {
         c: sample(m, 4, temperature=0.3, max_len=120, generator=torch.Generator().manual_seed(3))
@@ -95,7 +95,7 @@ def test_load_one_names_the_class(models) -> None:
 
 @pytest.mark.shared
 def test_bank_nll_is_the_vinci_score_definition(models, samples) -> None:
-    from vinci_cli.model.sketch_rnn import sketch_nll
+    from vinci_cli.model.scoring import sketch_nll
 
     bank = C.ClassBank(list(models.items()))
     sketches = [samples["sheep"][0], samples["bird"][1], seed_shape("circle")]
@@ -130,7 +130,7 @@ def test_models_own_samples_land_in_their_class(models, samples) -> None:
 
 @pytest.mark.shared
 def test_prefix_verdicts_match_scoring_the_prefix_itself(models, samples) -> None:
-    from vinci_cli.model.sketch_rnn import sketch_nll
+    from vinci_cli.model.scoring import sketch_nll
 
     bank = C.ClassBank(list(models.items()))
     s = samples["rabbit"][0]
@@ -144,7 +144,7 @@ def test_prefix_verdicts_match_scoring_the_prefix_itself(models, samples) -> Non
 
 @pytest.mark.shared
 def test_conditional_nll_ignores_the_seed_rows(models) -> None:
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
 
     sheep = models["sheep"]
     seed = seed_shape("circle")

@@ -68,7 +68,7 @@ def drawings() -> dict[str, np.ndarray]:
     import torch
 
     from vinci_cli.model import store
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
     from vinci_cli.sketch.shapes import seed_shape
 
     circle = seed_shape("circle")

@@ -10,18 +10,15 @@ import pytest
 import torch
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
+from vinci_cli.model.lstm import LSTMCell, LSTMState
+from vinci_cli.model.mixture import offset_log_density
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import IncrementalScorer, ScoringBank, sketch_nll
 from vinci_cli.model.sketch_rnn import (
-    IncrementalScorer,
     Losses,
-    LSTMCell,
-    LSTMState,
-    ScoringBank,
     SketchRNN,
     SketchRNNConfig,
     kl_anneal,
-    offset_log_density,
-    sample,
-    sketch_nll,
     weighted_loss,
 )
 from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5

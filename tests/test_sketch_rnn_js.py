@@ -11,7 +11,8 @@ import torch
 from conftest import SHARED_MODELS
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
-from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig, sketch_nll
+from vinci_cli.model.scoring import sketch_nll
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 from vinci_cli.model.sketch_rnn_js import parse_gen_json, read_gen_json, to_gen_json, write_gen_json
 
 SHEEP = SHARED_MODELS / "sheep.gen.json"

@@ -18,7 +18,8 @@ from vinci_cli.errors import (
     VinciError,
 )
 from vinci_cli.model import store
-from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig, sketch_nll
+from vinci_cli.model.scoring import sketch_nll
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 from vinci_cli.model.sketch_rnn_js import write_gen_json
 
 SKETCH = np.array([[5, 3, 0], [10, -4, 0], [2, 8, 1], [-7, 1, 0], [3, 3, 1]], np.float32)

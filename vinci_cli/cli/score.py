@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         {"model": NAME, "nll": X, "steps": n+1}, plus "sketch": INDEX when the file holds
         several sketches. The lowest nll is the best-fitting model.
         """
-        from vinci_cli.model.sketch_rnn import ScoringBank
+        from vinci_cli.model.scoring import ScoringBank
         from vinci_cli.model.store import load_model
         from vinci_cli.sketch.formats import read_sketches
 

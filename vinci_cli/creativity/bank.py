@@ -143,15 +143,15 @@ def target_margin(probs: ArrayLike, target: int) -> float:
 
 def stacked(models: Sequence[torch.nn.Module]) -> Any:
     """Sketch-RNN's stacked scoring bank (float32; models of one shape run as one bmm)."""
-    from vinci_cli.model.sketch_rnn import ScoringBank
+    from vinci_cli.model.scoring import ScoringBank
 
     return ScoringBank(list(models), dtype=torch.float32)
 
 
 def _scorer(models: Any, batch: int) -> Any:
     """Sketch-RNN's incremental scorer over ``models`` (a list or a stacked bank)."""
-    from vinci_cli.model.sketch_rnn import IncrementalScorer as _Inc
-    from vinci_cli.model.sketch_rnn import ScoringBank
+    from vinci_cli.model.scoring import IncrementalScorer as _Inc
+    from vinci_cli.model.scoring import ScoringBank
 
     bank = models if isinstance(models, ScoringBank) else stacked(models)
     return _Inc(bank, batch=batch)
@@ -165,7 +165,7 @@ def step_nlls_many(
     One stacked decoder step per time step for all models and a batch of sketches;
     ``prefix_nll(result[m][i])`` is ``sketch_nll(models, sketches)[m, i]`` (float32 maths).
     """
-    from vinci_cli.model.sketch_rnn import ScoringBank
+    from vinci_cli.model.scoring import ScoringBank
 
     models = models if isinstance(models, ScoringBank) else stacked(models)
     sk = [check_finite(as_stroke3(s)) for s in sketches]

@@ -99,7 +99,7 @@ def _reference(spec: str) -> Any:
 @lru_cache(maxsize=32)
 def _reference_norms(spec: str, samples: int, seed: int) -> tuple[float, float]:
     """Mean and std of the reference model's per-step NLL on its own samples (τ = 1)."""
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
     from vinci_cli.seeding import torch_generator
 
     model = _reference(spec)
@@ -397,7 +397,7 @@ def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, t
                 seed):
     """Class shares and norms of ``n`` responses the reference model draws on the item."""
     from vinci_cli.creativity import torrance as T
-    from vinci_cli.model.sketch_rnn import sample
+    from vinci_cli.model.sampling import sample
     from vinci_cli.seeding import torch_generator
 
     item = T.find_item(item_name)

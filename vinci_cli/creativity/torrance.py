@@ -659,7 +659,7 @@ class Responder:
         seed_strokes = as_stroke3(seed_strokes)
 
         if self.model is not None:
-            from vinci_cli.model.sketch_rnn import sample
+            from vinci_cli.model.sampling import sample
 
             assert self.subject.temperature is not None
             gen = torch_generator(seed)

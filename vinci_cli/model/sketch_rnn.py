@@ -9,9 +9,11 @@ three pen logits (eqs. 3–6).
 
 The LSTM cells are written here (not ``torch.nn.LSTM``) so that the gate order (i, j, f, o),
 the forget bias (+1.0, as TensorFlow's ``BasicLSTMCell`` and sketch-rnn-js) and the state
-order are explicit; sketch-rnn-js weights load exactly. Units: every tensor here is in
-*normalised* model units (pixels / ``scale_factor``); the sampling and scoring functions
-convert from and to pixels at their boundary.
+order are explicit; sketch-rnn-js weights load exactly (:mod:`vinci_cli.model.lstm`). The MDN
+head is :mod:`vinci_cli.model.mixture`; drawing is :mod:`vinci_cli.model.sampling`, the
+``vinci score`` likelihood :mod:`vinci_cli.model.scoring`. Units: every tensor here is in
+*normalised* model units (pixels / ``scale_factor``); sampling and scoring convert from and
+to pixels at their boundary.
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import numpy as np
 import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file
+from safetensors.torch import save as st_save
 from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
@@ -36,7 +40,7 @@ from vinci_cli.model.lstm import (
     fresh_generator,
     lstm_update,
 )
-from vinci_cli.sketch.strokes import as_stroke3, check_finite, normalise, stroke3_to_stroke5
+from vinci_cli.model.mixture import MixtureParams, offset_log_density, split_output
 
 FORMAT_NAME = "vinci-sketch-rnn"
 FORMAT_VERSION = 1
@@ -121,20 +125,6 @@ class EncoderOutput(NamedTuple):
 
     mu: Tensor
     presig: Tensor
-
-
-class MixtureParams(NamedTuple):
-    """One decoder step's output distribution (eqs. 3–6); all shapes (B, M) except pen."""
-
-    pen_logits: Tensor
-    """(B, 3) logits of (p1, p2, p3)."""
-    pi_logits: Tensor
-    mu_x: Tensor
-    mu_y: Tensor
-    log_sigma_x: Tensor
-    log_sigma_y: Tensor
-    rho: Tensor
-    """Correlation, already tanh'd into (-1, 1)."""
 
 
 class ForwardOutput(NamedTuple):
@@ -242,15 +232,6 @@ class Encoder(nn.Module):
 
 
 # --------------------------------------------------------------------------- decoder
-
-
-def split_output(y: Tensor, num_mixture: int) -> MixtureParams:
-    """Split raw MDN outputs ``(…, 3 + 6M)``: 3 pen logits, then M each of π, μx, μy,
-    log σx, log σy, raw ρ (the sketch-rnn and sketch-rnn-js layout)."""
-    m = num_mixture
-    pen = y[..., :3]
-    pi, mx, my, lsx, lsy, r = y[..., 3 : 3 + 6 * m].split(m, dim=-1)
-    return MixtureParams(pen, pi, mx, my, lsx, lsy, torch.tanh(r))
 
 
 class Decoder(nn.Module):
@@ -485,8 +466,6 @@ class SketchRNN(nn.Module):
         ``float16`` stores the weights at half precision (loaded back as float32).
         The config is written last, so a directory with a config always has its weights.
         """
-        from safetensors.torch import save as st_save
-
         out = Path(directory)
         dtype = torch.float16 if float16 else torch.float32
         tensors = {
@@ -509,9 +488,6 @@ class SketchRNN(nn.Module):
     @classmethod
     def load(cls, directory: str | Path, device: str | torch.device = "cpu") -> SketchRNN:
         """Load a model saved by :meth:`save`; ModelNotFoundError / ModelFormatError."""
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
         path = Path(directory)
         cfg_path, w_path = path / CONFIG_FILE, path / WEIGHTS_FILE
         if not cfg_path.is_file() or not w_path.is_file():
@@ -561,489 +537,3 @@ class SketchRNN(nn.Module):
         return model.to(device)
 
 
-# --------------------------------------------------------------------------- densities
-
-
-def _log_one_minus_tanh2(r: Tensor) -> Tensor:
-    """log(1 − tanh(r)²) = −2·log cosh(r), stable for large |r|."""
-    a = r.abs()
-    return -2.0 * (a + torch.log1p(torch.exp(-2.0 * a)) - math.log(2.0))
-
-
-def _correlated_quadratic(zx: Tensor, zy: Tensor, r: Tensor) -> Tensor:
-    """(zx² + zy² − 2ρ·zx·zy) / (1 − ρ²) with ρ = tanh(r), without cancellation.
-
-    Trained models put ρ within 1e-13 of ±1, where ``1 − ρ`` computed from ρ loses every
-    digit; ``1 − |ρ| = 2e/(1 + e)``, ``e = exp(−2|r|)``, keeps them, and
-    ``zx² + zy² − 2ρ·zx·zy = (zx − s·zy)² + 2s(1 − |ρ|)·zx·zy`` with ``s = sign ρ``.
-    """
-    e = torch.exp(-2.0 * r.abs())
-    one_m_a = 2.0 * e / (1.0 + e)
-    one_p_a = 2.0 / (1.0 + e)
-    s = torch.where(r >= 0, 1.0, -1.0).to(zx.dtype)
-    d = zx - s * zy
-    return (d * d + 2.0 * s * one_m_a * zx * zy) / (one_m_a * one_p_a)
-
-
-def offset_log_density(y: Tensor, dx: Tensor, dy: Tensor, num_mixture: int) -> Tensor:
-    """log Σ_j π_j N(dx, dy | μ_j, σ_j, ρ_j) from raw outputs ``y (…, 3 + 6M)`` (eq. 9).
-
-    In normalised units; computed with log-sum-exp (no epsilon) so it is exact.
-    """
-    m = num_mixture
-    pi, mx, my, lsx, lsy, r = y[..., 3 : 3 + 6 * m].split(m, dim=-1)
-    log_pi = torch.log_softmax(pi, dim=-1)
-    zx = (dx[..., None] - mx) * torch.exp(-lsx)
-    zy = (dy[..., None] - my) * torch.exp(-lsy)
-    q = _correlated_quadratic(zx, zy, r)
-    log_n = -math.log(2.0 * math.pi) - lsx - lsy - 0.5 * _log_one_minus_tanh2(r) - 0.5 * q
-    return torch.logsumexp(log_pi + log_n, dim=-1)
-
-
-# --------------------------------------------------------------------------- sampling
-
-
-def _as_seed_list(seed_strokes: Any, n: int) -> list[np.ndarray]:
-    """``None`` → no seeds; one stroke-3 array → the same seed for all ``n``; or ``n`` arrays."""
-    if seed_strokes is None:
-        return [np.zeros((0, 3), dtype=np.float32)] * n
-    seed_strokes = getattr(seed_strokes, "strokes", seed_strokes)  # a SketchRecord
-    if isinstance(seed_strokes, np.ndarray | torch.Tensor) or (
-        len(seed_strokes) and np.ndim(getattr(seed_strokes[0], "strokes", seed_strokes[0])) == 1
-    ):
-        seed = check_finite(as_stroke3(np.asarray(seed_strokes, dtype=np.float32)))
-        return [seed] * n
-    seeds = [check_finite(as_stroke3(getattr(s, "strokes", s))) for s in seed_strokes]
-    if len(seeds) != n:
-        raise ValueError(f"got {len(seeds)} seed sketches for n={n} samples")
-    return seeds
-
-
-def _box_muller(u1: Tensor, u2: Tensor) -> tuple[Tensor, Tensor]:
-    """Two independent N(0, 1) draws from two uniforms in [0, 1)."""
-    radius = torch.sqrt(-2.0 * torch.log1p(-u1))
-    angle = 2.0 * math.pi * u2
-    return radius * torch.cos(angle), radius * torch.sin(angle)
-
-
-def _inverse_cdf(probs: Tensor, u: Tensor) -> Tensor:
-    """Index drawn from each row of ``probs`` by the uniform ``u`` (inverse CDF)."""
-    cum = torch.cumsum(probs, dim=-1)
-    idx = (cum < u[:, None] * cum[:, -1:]).sum(dim=-1)
-    return idx.clamp(max=probs.shape[-1] - 1)
-
-
-def _sample_rows(
-    y: Tensor, noise: Tensor, num_mixture: int, temperature: float, greedy: bool
-) -> tuple[Tensor, Tensor]:
-    """Draw one stroke-5 row per batch item from raw MDN outputs ``y (B, 3 + 6M)``.
-
-    sketch-rnn-js convention: σ scaled by √τ; π and pen softmax at temperature 0.5 + 0.5τ.
-    ``noise (B, 4)`` holds the uniforms (component, pen, two for Box–Muller). Greedy mode
-    takes the most likely component's mean and the most likely pen state.
-    Returns normalised offsets ``(B, 2)`` and pen classes ``(B,)``.
-    """
-    p = split_output(y, num_mixture)
-    rows = torch.arange(y.shape[0], device=y.device)
-    if greedy:
-        k = p.pi_logits.argmax(dim=-1)
-        pen = p.pen_logits.argmax(dim=-1)
-        return torch.stack([p.mu_x[rows, k], p.mu_y[rows, k]], dim=-1), pen
-    soft = 0.5 + 0.5 * temperature
-    k = _inverse_cdf(torch.softmax(p.pi_logits / soft, dim=-1), noise[:, 0])
-    pen = _inverse_cdf(torch.softmax(p.pen_logits / soft, dim=-1), noise[:, 1])
-    n1, n2 = _box_muller(noise[:, 2], noise[:, 3])
-    scale = math.sqrt(temperature)
-    sx = torch.exp(p.log_sigma_x[rows, k]) * scale
-    sy = torch.exp(p.log_sigma_y[rows, k]) * scale
-    rho = p.rho[rows, k]
-    dx = p.mu_x[rows, k] + sx * n1
-    dy = p.mu_y[rows, k] + sy * (rho * n1 + torch.sqrt(torch.clamp(1 - rho * rho, min=0)) * n2)
-    return torch.stack([dx, dy], dim=-1), pen
-
-
-@torch.no_grad()
-def sample(
-    model: SketchRNN,
-    n: int = 1,
-    *,
-    seed_strokes: Any = None,
-    temperature: float = 0.5,
-    greedy: bool = False,
-    max_len: int | None = None,
-    z: Any = None,
-    generator: torch.Generator | None = None,
-) -> list[np.ndarray]:
-    """Draw ``n`` sketches at once (one decoder step for the whole batch per time step).
-
-    ``seed_strokes``: stroke-3 in pixels (one array for all, or a list of ``n``): it is fed
-    through the decoder (continuation) and each returned sketch starts with its seed rows,
-    followed by at most ``max_len`` new rows (default ``config.max_seq_len``); each sketch
-    stops at its own end token (not included). ``temperature`` τ follows sketch-rnn-js
-    (σ·√τ, softmax of π and pen at 0.5 + 0.5τ); ``greedy`` takes modes instead.
-    Conditional models use ``z`` (``(z_size,)`` or ``(n, z_size)``) or a prior draw.
-    ``generator`` is a CPU ``torch.Generator``: all noise of sketch ``b`` is drawn as row
-    ``b`` of one uniform block, so sketch 0 of a batch equals a batch of one with the same
-    seed, on any device. Returns float32 stroke-3 arrays in pixels.
-    """
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
-    if not greedy and not (math.isfinite(temperature) and temperature > 0):
-        raise ValueError(f"temperature must be > 0, got {temperature}")
-    cfg = model.config
-    max_len = cfg.max_seq_len if max_len is None else int(max_len)
-    if max_len < 1:
-        raise ValueError(f"max_len must be >= 1, got {max_len}")
-    seeds = _as_seed_list(seed_strokes, n)
-    device = model.device
-    if generator is None:
-        generator = torch.Generator()
-        generator.seed()
-    z_noise = 2 * cfg.z_size if cfg.conditional and z is None else 0
-    noise = torch.rand(n, 4 * max_len + z_noise, generator=generator, dtype=torch.float64)
-    noise = noise.to(device=device, dtype=torch.float32)
-
-    zt: Tensor | None = None
-    if cfg.conditional:
-        if z is None:
-            zt = _box_muller(
-                noise[:, 4 * max_len : 4 * max_len + cfg.z_size], noise[:, -cfg.z_size :]
-            )[0]
-        else:
-            zt = torch.as_tensor(np.asarray(z, dtype=np.float32), device=device)
-            if zt.dim() == 1:
-                zt = zt.expand(n, -1)
-            if tuple(zt.shape) != (n, cfg.z_size):
-                raise ValueError(f"z must have shape ({cfg.z_size},) or ({n}, {cfg.z_size})")
-    step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
-
-    seed_len = torch.tensor([len(s) for s in seeds], device=device)
-    longest = int(seed_len.max())
-    seed5 = torch.zeros(n, max(longest, 1), 5, device=device)
-    for b, s in enumerate(seeds):
-        if len(s):
-            seed5[b, : len(s)] = torch.from_numpy(
-                stroke3_to_stroke5(normalise(s, cfg.scale_factor), end=False)
-            )
-
-    was_training = model.training
-    model.eval()
-    try:
-        state = model.initial_state(zt, n)
-        x = torch.zeros(n, 5, device=device)
-        x[:, 2] = 1.0
-        done = torch.zeros(n, dtype=torch.bool, device=device)
-        count = torch.zeros(n, dtype=torch.long, device=device)
-        rows = torch.arange(n, device=device)
-        drawn: list[Tensor] = []
-        keep: list[Tensor] = []
-        for t in range(longest + max_len):
-            y, state = model.step_raw(x, state, zt)
-            k = (t - seed_len).clamp(0, max_len - 1)
-            offsets, pen = _sample_rows(
-                y, step_noise[rows, k], cfg.num_mixture, temperature, greedy
-            )
-            active = (t >= seed_len) & ~done
-            ended = active & (pen == 2)
-            new = torch.zeros(n, 5, device=device)
-            new[:, 0:2] = offsets
-            new[rows, 2 + pen] = 1.0
-            drawn.append(new)
-            keep.append(active & ~ended)
-            count = count + active.long()
-            done = done | ended | (count >= max_len)
-            if bool(done.all()):
-                break
-            # Next input: the seed row t while feeding the seed, else the row just drawn.
-            if t < longest:
-                x = torch.where((t < seed_len)[:, None], seed5[:, t], new)
-            else:
-                x = new
-    finally:
-        model.train(was_training)
-
-    all_rows = torch.stack(drawn, dim=1).cpu().numpy()
-    all_keep = torch.stack(keep, dim=1).cpu().numpy()
-    out = []
-    for b in range(n):
-        new5 = all_rows[b, all_keep[b]]
-        new3 = np.zeros((len(new5), 3), dtype=np.float32)
-        new3[:, 0:2] = new5[:, 0:2] * np.float32(cfg.scale_factor)
-        new3[:, 2] = new5[:, 3]
-        out.append(np.concatenate([seeds[b].astype(np.float32), new3], axis=0))
-    return out
-
-
-# --------------------------------------------------------------------------- scoring
-
-
-class _Group(NamedTuple):
-    """Models of one shape stacked for batched matmuls (index = position in the bank)."""
-
-    index: list[int]
-    w: Tensor  # (G, 5 + H, 4H): pen-5 input rows then recurrent rows
-    b: Tensor  # (G, 1, 4H)
-    w_out: Tensor  # (G, H, 3 + 6M)
-    b_out: Tensor  # (G, 1, 3 + 6M)
-    h0: Tensor  # (G, 1, H)
-    c0: Tensor  # (G, 1, H)
-    ln: LNParams | None
-    scale: Tensor  # (G, 1)
-    forget_bias: float
-    num_mixture: int
-
-
-def _group_key(model: SketchRNN) -> tuple:
-    c = model.config
-    return (c.dec_rnn_size, c.num_mixture, c.layer_norm, c.forget_bias, str(model.device))
-
-
-def _build_group(models: list[SketchRNN], index: list[int], dtype: torch.dtype) -> _Group:
-    ws, bs, wos, bos, h0s, c0s, lns = [], [], [], [], [], [], []
-    for m in models:
-        cell = m.decoder.cell
-        hidden = cell.hidden_size
-        ws.append(torch.cat([cell.weight_ih[:5], cell.weight_hh], dim=0))
-        bs.append(cell.bias if cell.bias is not None else torch.zeros(4 * hidden, device=m.device))
-        wos.append(m.decoder.output.weight.t())
-        bos.append(m.decoder.output.bias)
-        # Conditional models are scored at the prior mean z = 0: h0, c0 = tanh(b_init).
-        if m.decoder.init is not None:
-            hc = torch.tanh(m.decoder.init.bias)
-            h0s.append(hc[:hidden])
-            c0s.append(hc[hidden:])
-        else:
-            h0s.append(torch.zeros(hidden, device=m.device))
-            c0s.append(torch.zeros(hidden, device=m.device))
-        lns.append(cell.ln_params())
-    ln = None
-    if lns[0] is not None:
-        ln = LNParams(*(torch.stack([p[i] for p in lns])[:, None] for i in range(4)))
-    cfg = models[0].config
-
-    def cast(t: Tensor) -> Tensor:
-        return t.detach().to(dtype)
-
-    return _Group(
-        index=index,
-        w=cast(torch.stack(ws)),
-        b=cast(torch.stack(bs)[:, None]),
-        w_out=cast(torch.stack(wos)),
-        b_out=cast(torch.stack(bos)[:, None]),
-        h0=cast(torch.stack(h0s)[:, None]),
-        c0=cast(torch.stack(c0s)[:, None]),
-        ln=None if ln is None else LNParams(*(cast(t) for t in ln)),
-        scale=torch.tensor(
-            [m.config.scale_factor for m in models], device=models[0].device, dtype=dtype
-        )[:, None],
-        forget_bias=cfg.forget_bias,
-        num_mixture=cfg.num_mixture,
-    )
-
-
-def _step_nll(y: Tensor, dx: Tensor, dy: Tensor, pen: Tensor, m: int) -> tuple[Tensor, Tensor]:
-    """Per-item offset NLL (normalised units) and pen NLL (temperature 1) of ``(G, B)``."""
-    offset = -offset_log_density(y, dx, dy, m)
-    log_pen = torch.log_softmax(y[..., :3], dim=-1)
-    pen_nll = -log_pen.gather(-1, pen.expand(y.shape[0], -1)[..., None])[..., 0]
-    return offset, pen_nll
-
-
-class ScoringBank:
-    """Many decoders scored together: models of the same shape are stacked and run as one.
-
-    Build it once for repeated scoring (the classifier's model bank); :func:`sketch_nll`
-    builds one per call. Conditional models are scored as decoders at the prior mean z = 0.
-    ``dtype`` float64 (default) keeps the score exact to ~1e-9; float32 is 1.6–2.3× faster
-    and agrees to ~3e-5 relative (LSTM round-off over long sketches).
-    """
-
-    def __init__(
-        self,
-        models: Any,
-        batch_size: int = 64,
-        dtype: torch.dtype = torch.float64,
-        max_stack: int = 4,
-    ) -> None:
-        self.models: list[SketchRNN] = [models] if isinstance(models, SketchRNN) else list(models)
-        if not self.models:
-            raise ValueError("sketch_nll needs at least one model")
-        self.batch_size = int(batch_size)
-        groups: dict[tuple, list[int]] = {}
-        for i, m in enumerate(self.models):
-            groups.setdefault(_group_key(m), []).append(i)
-        # Stacks of a few models: their weights stay in cache over the time loop, which
-        # measured faster than one stack of all (docs/benchmarks.md).
-        chunks = [
-            idx[k : k + max_stack] for idx in groups.values() for k in range(0, len(idx), max_stack)
-        ]
-        with torch.no_grad():
-            self.groups = [
-                _build_group([self.models[i] for i in idx], idx, dtype) for idx in chunks
-            ]
-
-    def __len__(self) -> int:
-        return len(self.models)
-
-    @torch.no_grad()
-    def nll(self, sketches: Any) -> np.ndarray:
-        """Per-step NLL ``(n_models, n_sketches)`` of stroke-3 pixel sketches (float64)."""
-        # SketchRecord-like objects are scored by their ``strokes``.
-        sk = [check_finite(as_stroke3(getattr(s, "strokes", s))) for s in _sketch_list(sketches)]
-        out = np.zeros((len(self.models), len(sk)), dtype=np.float64)
-        if not sk:
-            return out
-        order = np.argsort([len(s) for s in sk], kind="stable")
-        for start in range(0, len(sk), self.batch_size):
-            chunk = order[start : start + self.batch_size]
-            batch = [sk[i] for i in chunk]
-            for g in self.groups:
-                out[np.ix_(g.index, chunk)] = self._score_group(g, batch)
-        return out
-
-    def _score_group(self, g: _Group, sketches: list[np.ndarray]) -> np.ndarray:
-        device = g.w.device
-        lengths = np.array([len(s) for s in sketches])
-        steps = int(lengths.max()) + 1
-        batch = len(sketches)
-        # targets in pixels (B, T, 3) and pen class (B, T): rows, then the end token.
-        xy = np.zeros((batch, steps, 2), dtype=np.float32)
-        pen = np.full((batch, steps), 2, dtype=np.int64)
-        for b, s in enumerate(sketches):
-            xy[b, : len(s)] = s[:, 0:2]
-            pen[b, : len(s)] = (s[:, 2] > 0.5).astype(np.int64)
-        xy_t = torch.from_numpy(xy).to(device, g.w.dtype)
-        pen_t = torch.from_numpy(pen).to(device)
-        len_t = torch.from_numpy(lengths).to(device)
-        groups = g.w.shape[0]
-        hidden = g.h0.shape[-1]
-        h = g.h0.expand(groups, batch, hidden).contiguous()
-        c = g.c0.expand(groups, batch, hidden).contiguous()
-        x = torch.zeros(groups, batch, 5, device=device, dtype=g.w.dtype)
-        x[..., 2] = 1.0
-        total = torch.zeros(groups, batch, dtype=torch.float64, device=device)
-        for t in range(steps):
-            gates = torch.baddbmm(g.b, torch.cat([x, h], dim=-1), g.w)
-            h, c = lstm_update(gates, c, g.forget_bias, g.ln)
-            y = torch.baddbmm(g.b_out, h, g.w_out)
-            dx = xy_t[None, :, t, 0] / g.scale
-            dy = xy_t[None, :, t, 1] / g.scale
-            off, pen_nll = _step_nll(y, dx, dy, pen_t[None, :, t], g.num_mixture)
-            live_off = (t < len_t)[None]
-            live_pen = (t <= len_t)[None]
-            total += (
-                torch.where(live_off, off, 0).double() + torch.where(live_pen, pen_nll, 0).double()
-            )
-            if t + 1 < steps:
-                x = torch.zeros(groups, batch, 5, device=device, dtype=g.w.dtype)
-                x[..., 0] = dx
-                x[..., 1] = dy
-                x[..., 2:5] = torch.nn.functional.one_hot(pen_t[:, t], 3).to(x.dtype)[None]
-        # pixel-space density: each offset target adds 2·ln s (Jacobian of pixels → units)
-        log_s = torch.log(g.scale.double())
-        total += 2.0 * log_s * len_t[None].double()
-        return (total / (len_t[None].double() + 1)).cpu().numpy()
-
-
-def _sketch_list(sketches: Any) -> list:
-    if isinstance(sketches, np.ndarray) and sketches.dtype != object and sketches.ndim == 2:
-        return [sketches]
-    if hasattr(sketches, "strokes"):
-        return [sketches]
-    return list(sketches)
-
-
-def sketch_nll(models: Any, sketches: Any) -> np.ndarray:
-    """The ``vinci score`` likelihood: per-step NLL ``(n_models, n_sketches)`` (float64).
-
-    For a stroke-3 pixel sketch of n rows and a model with scale factor s: targets are the
-    n rows as stroke-5 ``(dx/s, dy/s, 1-lift, lift, 0)`` then the end token; inputs are the
-    start token then rows 0..n-1. Each target adds its pen NLL (softmax, temperature 1);
-    each of the n non-end targets adds the mixture NLL of its offset as a density over
-    pixels (normalised NLL + 2·ln s). nll = total / (n + 1). Accepts one model or many,
-    one sketch or many; models of equal shape are scored in one stacked pass.
-    """
-    return ScoringBank(models).nll(sketches)
-
-
-class IncrementalScorer:
-    """Scores a sketch one stroke-3 row at a time under many models (per-env-step costs).
-
-    Keeps each model's decoder state for ``batch`` parallel sketches. ``score(rows)`` returns
-    the NLL ``(n_models, batch)`` of the next rows given all rows so far (pixel-space, the
-    :func:`sketch_nll` terms) and advances; ``end_nll()`` is the pen NLL of ending now.
-    Summing ``score`` over a sketch's rows plus ``end_nll()`` gives ``sketch_nll · (n+1)``.
-    """
-
-    def __init__(self, models: Any, batch: int = 1, dtype: torch.dtype = torch.float32) -> None:
-        # float32 by default: per-step rewards need speed more than the last 1e-5.
-        self.bank = models if isinstance(models, ScoringBank) else ScoringBank(models, dtype=dtype)
-        self.batch = int(batch)
-        if self.batch < 1:
-            raise ValueError(f"batch must be >= 1, got {batch}")
-        self.reset()
-
-    @torch.no_grad()
-    def reset(self, index: Any = None) -> None:
-        """Start new sketches: all of them, or the batch items in ``index``."""
-        if index is None:
-            self._h = [g.h0.expand(g.w.shape[0], self.batch, -1).clone() for g in self.bank.groups]
-            self._c = [g.c0.expand(g.w.shape[0], self.batch, -1).clone() for g in self.bank.groups]
-            self._y = [None] * len(self.bank.groups)
-            self._x = []
-            for k, g in enumerate(self.bank.groups):
-                x = torch.zeros(g.w.shape[0], self.batch, 5, device=g.w.device, dtype=g.w.dtype)
-                x[..., 2] = 1.0
-                self._x.append(x)
-                self._advance(k)
-            return
-        idx = torch.as_tensor(np.atleast_1d(index), dtype=torch.long)
-        for k, g in enumerate(self.bank.groups):
-            self._h[k][:, idx] = g.h0
-            self._c[k][:, idx] = g.c0
-            self._x[k][:, idx] = torch.tensor(
-                [0.0, 0.0, 1.0, 0.0, 0.0], device=g.w.device, dtype=g.w.dtype
-            )
-            h, c = self._h[k][:, idx], self._c[k][:, idx]
-            gates = torch.baddbmm(g.b, torch.cat([self._x[k][:, idx], h], dim=-1), g.w)
-            h, c = lstm_update(gates, c, g.forget_bias, g.ln)
-            self._h[k][:, idx], self._c[k][:, idx] = h, c
-            self._y[k][:, idx] = torch.baddbmm(g.b_out, h, g.w_out)
-
-    def _advance(self, k: int) -> None:
-        g = self.bank.groups[k]
-        gates = torch.baddbmm(g.b, torch.cat([self._x[k], self._h[k]], dim=-1), g.w)
-        self._h[k], self._c[k] = lstm_update(gates, self._c[k], g.forget_bias, g.ln)
-        self._y[k] = torch.baddbmm(g.b_out, self._h[k], g.w_out)
-
-    @torch.no_grad()
-    def score(self, rows: Any) -> np.ndarray:
-        """NLL of the next stroke-3 pixel rows ``(batch, 3)`` (or ``(3,)``), then advance."""
-        r = np.asarray(rows, dtype=np.float32).reshape(-1, 3)
-        if len(r) != self.batch:
-            raise ValueError(f"expected {self.batch} rows, got {len(r)}")
-        check_finite(r)
-        out = np.zeros((len(self.bank), self.batch), dtype=np.float64)
-        for k, g in enumerate(self.bank.groups):
-            device = g.w.device
-            xy = torch.from_numpy(r[:, 0:2]).to(device, g.w.dtype)
-            pen = torch.from_numpy((r[:, 2] > 0.5).astype(np.int64)).to(device)
-            dx, dy = xy[None, :, 0] / g.scale, xy[None, :, 1] / g.scale
-            off, pen_nll = _step_nll(self._y[k], dx, dy, pen[None], g.num_mixture)
-            nll = off.double() + pen_nll.double() + 2.0 * torch.log(g.scale.double())
-            out[g.index] = nll.cpu().numpy()
-            x = torch.zeros_like(self._x[k])
-            x[..., 0], x[..., 1] = dx, dy
-            x[..., 2:5] = torch.nn.functional.one_hot(pen, 3).to(x.dtype)[None]
-            self._x[k] = x
-            self._advance(k)
-        return out
-
-    @torch.no_grad()
-    def end_nll(self) -> np.ndarray:
-        """Pen NLL ``(n_models, batch)`` of the end token at the current position."""
-        out = np.zeros((len(self.bank), self.batch), dtype=np.float64)
-        for k, g in enumerate(self.bank.groups):
-            log_pen = torch.log_softmax(self._y[k][..., :3], dim=-1)
-            out[g.index] = (-log_pen[..., 2]).double().cpu().numpy()
-        return out

@@ -1,0 +1,79 @@
+"""The mixture density network (MDN) head of Sketch-RNN (Ha & Eck 2017, eqs. 3–6 and 9).
+
+The decoder's output layer gives, per step, 3 pen logits and ``num_mixture`` bivariate
+normals over the next offset ``(Δx, Δy)``: weights π, means μx, μy, log σx, log σy and a
+raw correlation (ρ = tanh). Training (:meth:`SketchRNN.losses`), sampling and scoring all
+read it through :func:`split_output` and :func:`offset_log_density`, so the density is
+written once. Units: normalised model units (pixels / ``scale_factor``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+class MixtureParams(NamedTuple):
+    """One decoder step's output distribution (eqs. 3–6); all shapes (B, M) except pen."""
+
+    pen_logits: Tensor
+    """(B, 3) logits of (p1, p2, p3)."""
+    pi_logits: Tensor
+    mu_x: Tensor
+    mu_y: Tensor
+    log_sigma_x: Tensor
+    log_sigma_y: Tensor
+    rho: Tensor
+    """Correlation, already tanh'd into (-1, 1)."""
+
+
+
+def split_output(y: Tensor, num_mixture: int) -> MixtureParams:
+    """Split raw MDN outputs ``(…, 3 + 6M)``: 3 pen logits, then M each of π, μx, μy,
+    log σx, log σy, raw ρ (the sketch-rnn and sketch-rnn-js layout)."""
+    m = num_mixture
+    pen = y[..., :3]
+    pi, mx, my, lsx, lsy, r = y[..., 3 : 3 + 6 * m].split(m, dim=-1)
+    return MixtureParams(pen, pi, mx, my, lsx, lsy, torch.tanh(r))
+
+
+
+def _log_one_minus_tanh2(r: Tensor) -> Tensor:
+    """log(1 − tanh(r)²) = −2·log cosh(r), stable for large |r|."""
+    a = r.abs()
+    return -2.0 * (a + torch.log1p(torch.exp(-2.0 * a)) - math.log(2.0))
+
+
+def _correlated_quadratic(zx: Tensor, zy: Tensor, r: Tensor) -> Tensor:
+    """(zx² + zy² − 2ρ·zx·zy) / (1 − ρ²) with ρ = tanh(r), without cancellation.
+
+    Trained models put ρ within 1e-13 of ±1, where ``1 − ρ`` computed from ρ loses every
+    digit; ``1 − |ρ| = 2e/(1 + e)``, ``e = exp(−2|r|)``, keeps them, and
+    ``zx² + zy² − 2ρ·zx·zy = (zx − s·zy)² + 2s(1 − |ρ|)·zx·zy`` with ``s = sign ρ``.
+    """
+    e = torch.exp(-2.0 * r.abs())
+    one_m_a = 2.0 * e / (1.0 + e)
+    one_p_a = 2.0 / (1.0 + e)
+    s = torch.where(r >= 0, 1.0, -1.0).to(zx.dtype)
+    d = zx - s * zy
+    return (d * d + 2.0 * s * one_m_a * zx * zy) / (one_m_a * one_p_a)
+
+
+def offset_log_density(y: Tensor, dx: Tensor, dy: Tensor, num_mixture: int) -> Tensor:
+    """log Σ_j π_j N(dx, dy | μ_j, σ_j, ρ_j) from raw outputs ``y (…, 3 + 6M)`` (eq. 9).
+
+    In normalised units; computed with log-sum-exp (no epsilon) so it is exact.
+    """
+    m = num_mixture
+    pi, mx, my, lsx, lsy, r = y[..., 3 : 3 + 6 * m].split(m, dim=-1)
+    log_pi = torch.log_softmax(pi, dim=-1)
+    zx = (dx[..., None] - mx) * torch.exp(-lsx)
+    zy = (dy[..., None] - my) * torch.exp(-lsy)
+    q = _correlated_quadratic(zx, zy, r)
+    log_n = -math.log(2.0 * math.pi) - lsx - lsy - 0.5 * _log_one_minus_tanh2(r) - 0.5 * q
+    return torch.logsumexp(log_pi + log_n, dim=-1)
+
+
