@@ -17,7 +17,9 @@ import time
 import numpy as np
 import torch
 
-from vinci_cli.model.pretrain import PretrainConfig, Pretrainer, Splits, load_data
+from vinci_cli.model.pretrain import Pretrainer
+from vinci_cli.model.pretrain_config import PretrainConfig
+from vinci_cli.model.pretrain_data import Splits, load_data
 from vinci_cli.model.sketch_rnn import SketchRNNConfig
 from vinci_cli.sketch.doodles import make_doodles
 

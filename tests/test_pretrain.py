@@ -10,7 +10,10 @@ import pytest
 import torch
 
 from vinci_cli.cli import app
+from vinci_cli.errors import DataFormatError, InputError
 from vinci_cli.model import pretrain as P
+from vinci_cli.model import pretrain_config as PC
+from vinci_cli.model import pretrain_data as PD
 from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 from vinci_cli.sketch import strokes as S
 from vinci_cli.sketch.doodles import make_doodles
@@ -20,19 +23,20 @@ ASSET = Path(__file__).resolve().parents[1] / "vinci_cli" / "model" / "assets" /
 
 
 @pytest.fixture(scope="module")
-def tiny_splits() -> P.Splits:
+def tiny_splits() -> PD.Splits:
     d = make_doodles(36, np.random.default_rng(0), classes=["sun", "house", "star"]).sketches
-    return P.Splits(d[:30], d[30:], [])
+    return PD.Splits(d[:30], d[30:], [])
 
 
-def _cfg(**kw) -> P.PretrainConfig:
+def _cfg(**kw) -> PC.PretrainConfig:
     base = {"batch_size": 10, "steps": 6, "log_every": 2, "seed": 3}
-    return P.PretrainConfig(**{**base, **kw})
+    return PC.PretrainConfig(**{**base, **kw})
 
 
 def _weights(path: Path) -> dict[str, torch.Tensor]:
-    state = torch.load(path / P.TRAINER_FILE, weights_only=False)
-    return state["model"]
+    """The checkpoint's full-precision model weights."""
+    _, tensors = P.read_checkpoint(path)
+    return {k: v for k, v in tensors.items() if k.startswith("model.")}
 
 
 # --------------------------------------------------------------------------- data
@@ -42,7 +46,7 @@ def test_prepare_filters_clips_and_normalises() -> None:
     short = np.array([[0, 0, 0], [10, 0, 0], [0, 2000, 1]], dtype=np.float32)
     long = np.zeros((50, 3), dtype=np.float32)
     long[-1, 2] = 1
-    prep = P.prepare(P.Splits([short, long], [short], [long]), max_seq_len=10, offset_limit=1000)
+    prep = PD.prepare(PD.Splits([short, long], [short], [long]), max_seq_len=10, offset_limit=1000)
     assert prep.dropped == 2 and prep.max_len == 3
     clipped = S.clip_offsets(short, 1000)
     assert prep.scale_factor == pytest.approx(S.dataset_scale_factor([clipped]))
@@ -50,15 +54,15 @@ def test_prepare_filters_clips_and_normalises() -> None:
         prep.splits.train[0][:, :2] * prep.scale_factor, clipped[:, :2], rtol=1e-6
     )
     assert np.array_equal(prep.splits.train[0][:, 2], short[:, 2])
-    with pytest.raises(P.DataFormatError, match="max-seq-len"):
-        P.prepare(P.Splits([long], [long], []), max_seq_len=10, offset_limit=1000)
+    with pytest.raises(DataFormatError, match="max-seq-len"):
+        PD.prepare(PD.Splits([long], [long], []), max_seq_len=10, offset_limit=1000)
 
 
 def test_random_scale_bounds_and_purity() -> None:
     s = make_doodles(1, np.random.default_rng(1)).sketches[0]
     before = s.copy()
     for seed in range(20):
-        out = P.random_scale(s, 0.15, np.random.default_rng(seed))
+        out = PD.random_scale(s, 0.15, np.random.default_rng(seed))
         nz = np.abs(s[:, 0]) > 0
         ratio_x = out[nz, 0] / s[nz, 0]
         assert np.allclose(ratio_x, ratio_x[0]) and 0.85 <= ratio_x[0] <= 1.15
@@ -69,8 +73,8 @@ def test_random_scale_bounds_and_purity() -> None:
 def test_augment_strokes_keeps_shape_and_stroke_ends() -> None:
     s = make_doodles(1, np.random.default_rng(4), classes=["flower"]).sketches[0]
     before = s.copy()
-    assert np.array_equal(P.augment_strokes(s, 0.0, np.random.default_rng(0)), s)
-    out = P.augment_strokes(s, 0.9, np.random.default_rng(0))
+    assert np.array_equal(PD.augment_strokes(s, 0.0, np.random.default_rng(0)), s)
+    out = PD.augment_strokes(s, 0.9, np.random.default_rng(0))
     assert np.array_equal(s, before), "input not mutated"
     assert len(out) < len(s)
     # Dropped points merge into their neighbour: stroke ends land on the same pixels.
@@ -82,36 +86,36 @@ def test_augment_strokes_keeps_shape_and_stroke_ends() -> None:
     for a, b in zip(S.stroke3_to_polylines(s), S.stroke3_to_polylines(out), strict=True):
         k = min(2, len(a))
         np.testing.assert_allclose(a[:k], b[:k], atol=1e-3)
-    again = P.augment_strokes(s, 0.9, np.random.default_rng(0))
+    again = PD.augment_strokes(s, 0.9, np.random.default_rng(0))
     assert np.array_equal(out, again)
 
 
 def test_pad_batch_stroke5_and_end_tokens() -> None:
     a = np.array([[1, 2, 0], [3, 4, 1]], dtype=np.float32)
     b = np.array([[5, 6, 1]], dtype=np.float32)
-    batch = P.pad_batch([a, b], 4)
+    batch = PD.pad_batch([a, b], 4)
     assert batch.x5.shape == (2, 4, 5) and batch.lengths.tolist() == [2, 1]
     assert batch.x5[0, :2].tolist() == [[1, 2, 1, 0, 0], [3, 4, 0, 1, 0]]
     assert batch.x5[0, 2:].tolist() == [[0, 0, 0, 0, 1]] * 2
     assert batch.x5[1, 1:].tolist() == [[0, 0, 0, 0, 1]] * 3
     assert np.all(batch.x5[..., 2:].sum(-1) == 1)
     with pytest.raises(ValueError):
-        P.pad_batch([a], 1)
+        PD.pad_batch([a], 1)
 
 
 def test_epoch_batches_deterministic_disjoint_and_length_sorted() -> None:
     lengths = np.random.default_rng(0).integers(5, 80, size=95)
-    one = P.epoch_batches(7, 2, lengths, 10, 3)
-    two = P.epoch_batches(7, 2, lengths, 10, 3)
-    other = P.epoch_batches(7, 3, lengths, 10, 3)
-    assert len(one) == P.steps_per_epoch(95, 10) == 9
+    one = PD.epoch_batches(7, 2, lengths, 10, 3)
+    two = PD.epoch_batches(7, 2, lengths, 10, 3)
+    other = PD.epoch_batches(7, 3, lengths, 10, 3)
+    assert len(one) == PD.steps_per_epoch(95, 10) == 9
     assert all(np.array_equal(x, y) for x, y in zip(one, two, strict=True))
     assert not all(np.array_equal(x, y) for x, y in zip(one, other, strict=True))
     flat = np.concatenate(one)
     assert len(flat) == len(set(flat.tolist())) == 90
     # Inside a pool of 3 batches sketches are sorted, so a batch spans a narrow length range.
     spread = np.mean([np.ptp(lengths[b]) for b in one])
-    random_spread = np.mean([np.ptp(lengths[b]) for b in P.epoch_batches(7, 2, lengths, 10, 1)])
+    random_spread = np.mean([np.ptp(lengths[b]) for b in PD.epoch_batches(7, 2, lengths, 10, 1)])
     assert spread < random_spread
 
 
@@ -121,9 +125,9 @@ def test_batch_losses_rescale_to_n_max(tiny_splits) -> None:
     model.eval()
     sk = [S.normalise(s, 20.0) for s in tiny_splits.train[:5]]
     n_max = max(len(s) for s in sk) + 30
-    own = P.make_batch(sk, range(5), n_max, P.PretrainConfig(), None)
+    own = PD.make_batch(sk, range(5), n_max, PC.PretrainConfig(), None)
     assert own.x5.shape[1] == max(len(s) for s in sk) + 1
-    full = P.pad_batch(sk, n_max)
+    full = PD.pad_batch(sk, n_max)
     with torch.no_grad():
         a = P.batch_losses(model, own, n_max, torch.device("cpu"), torch.Generator().manual_seed(0))
         b = model.losses(
@@ -138,19 +142,19 @@ def test_batch_losses_rescale_to_n_max(tiny_splits) -> None:
 
 
 def test_schedules_follow_magenta() -> None:
-    cfg = P.PretrainConfig()
-    assert P.learning_rate(cfg, 0) == pytest.approx(1e-3)
-    assert P.learning_rate(cfg, 10**7) == pytest.approx(1e-5)
-    assert P.kl_weight(cfg, 0) == pytest.approx(0.01)
-    assert P.kl_weight(cfg, 10**7) == pytest.approx(0.5)
-    assert P.kl_weight(cfg, 1000) == pytest.approx(0.5 - 0.49 * 0.99995**1000)
+    cfg = PC.PretrainConfig()
+    assert PC.learning_rate(cfg, 0) == pytest.approx(1e-3)
+    assert PC.learning_rate(cfg, 10**7) == pytest.approx(1e-5)
+    assert PC.kl_weight(cfg, 0) == pytest.approx(0.01)
+    assert PC.kl_weight(cfg, 10**7) == pytest.approx(0.5)
+    assert PC.kl_weight(cfg, 1000) == pytest.approx(0.5 - 0.49 * 0.99995**1000)
 
 
 def test_config_rejects_bad_values() -> None:
-    with pytest.raises(P.InputError, match="batch-size"):
-        P.PretrainConfig(batch_size=0)
-    with pytest.raises(P.InputError):
-        P.PretrainConfig(augment_stroke_prob=1.5)
+    with pytest.raises(InputError, match="batch-size"):
+        PC.PretrainConfig(batch_size=0)
+    with pytest.raises(InputError):
+        PC.PretrainConfig(augment_stroke_prob=1.5)
 
 
 # --------------------------------------------------------------------------- training
@@ -158,7 +162,7 @@ def test_config_rejects_bad_values() -> None:
 
 def test_training_reduces_loss(tmp_path, tiny_splits) -> None:
     d = make_doodles(100, np.random.default_rng(1), classes=["sun", "house", "star"]).sketches
-    splits = P.Splits(d, d[:10], [])
+    splits = PD.Splits(d, d[:10], [])
     cfg = _cfg(steps=30, learning_rate=5e-3)
     res = P.pretrain(tmp_path / "run", "shapes", cfg, TINY, splits=splits)
     rows = list(csv.DictReader((tmp_path / "run" / P.METRICS_FILE).open()))
@@ -177,7 +181,8 @@ def test_seed_repeats_exactly_and_run_dir_is_complete(tmp_path, tiny_splits) -> 
     assert not all(torch.equal(wa[k], wc[k]) for k in wa)
     run = tmp_path / "a"
     for name in (
-        P.TRAINER_FILE,
+        P.CHECKPOINT_FILE,
+        P.CHECKPOINT_WEIGHTS,
         P.SETTINGS_FILE,
         P.METRICS_FILE,
         P.CURVE_FILE,
@@ -215,7 +220,7 @@ def test_ctrl_c_saves_a_checkpoint_that_resumes_exactly(tmp_path, tiny_splits) -
         tmp_path / "i", "shapes", _cfg(steps=7), TINY, on_step=interrupt, splits=tiny_splits
     )
     assert res.interrupted and res.step == 5
-    assert torch.load(tmp_path / "i" / P.TRAINER_FILE, weights_only=False)["step"] == 5
+    assert P.read_checkpoint(tmp_path / "i")[0]["step"] == 5
     P.resume_pretrain(tmp_path / "i", splits=tiny_splits)
     ws, wi = _weights(tmp_path / "s"), _weights(tmp_path / "i")
     assert all(torch.equal(ws[k], wi[k]) for k in ws)
@@ -268,9 +273,9 @@ def test_ndjson_is_split_by_seed_and_trains(tmp_path) -> None:
                 )
                 + "\n"
             )
-    splits = P.load_data(path, P.PretrainConfig(seed=1))
+    splits = PD.load_data(path, PC.PretrainConfig(seed=1))
     assert (len(splits.train), len(splits.valid), len(splits.test)) == (36, 2, 2)
-    again = P.load_data(path, P.PretrainConfig(seed=1))
+    again = PD.load_data(path, PC.PretrainConfig(seed=1))
     assert all(np.array_equal(a, b) for a, b in zip(splits.valid, again.valid, strict=True))
     res = P.pretrain(tmp_path / "run", path, _cfg(steps=2), TINY)
     assert res.step == 2 and res.n_train == 36
@@ -322,7 +327,7 @@ def test_cli_usage_errors(runner, tmp_path) -> None:
             app, ["pretrain", "--data", "shapes", "--epochs", "1", "--steps", "2", "-o", out]
         )
     )
-    line = _one_line_error(runner.invoke(app, ["pretrain", "-o", out, "--resume"]))
+    line = _one_line_error(runner.invoke(app, ["pretrain", "--resume", out]))
     assert "checkpoint" in line
     line = _one_line_error(
         runner.invoke(app, ["pretrain", "--data", "shapes", "--batch-size", "0", "-o", out])
@@ -346,11 +351,11 @@ def test_cli_trains_on_shapes_and_resumes(runner, tmp_path) -> None:
         "pretrain",
         "--data",
         "shapes",
-        "--doodles",
+        "--doodles-train",
         "40",
-        "--enc-size",
+        "--enc-rnn-size",
         "8",
-        "--dec-size",
+        "--dec-rnn-size",
         "16",
         "--z-size",
         "4",
@@ -375,10 +380,10 @@ def test_cli_trains_on_shapes_and_resumes(runner, tmp_path) -> None:
     again = runner.invoke(app, args)
     assert "already holds a run" in _one_line_error(again)
     line = _one_line_error(
-        runner.invoke(app, ["pretrain", "-o", str(out), "--resume", "--enc-size", "9"])
+        runner.invoke(app, ["pretrain", "--resume", str(out), "--enc-rnn-size", "9"])
     )
-    assert "--enc-size" in line
-    more = runner.invoke(app, ["pretrain", "-o", str(out), "--resume", "--steps", "5"])
+    assert "--enc-rnn-size" in line
+    more = runner.invoke(app, ["pretrain", "--resume", str(out), "--steps", "5"])
     assert more.exit_code == 0, more.stderr
     assert "step 5/5" in more.stdout
 

@@ -2,84 +2,128 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperCommand
 
 from vinci_cli.cli.common import DeviceChoice, console, err_console, step_progress
 from vinci_cli.errors import InputError
 
-# CLI option → (dataclass, field); values of None keep the dataclass default.
-_MODEL_OPTIONS = {
-    "enc_size": "enc_rnn_size",
-    "dec_size": "dec_rnn_size",
-    "z_size": "z_size",
-    "num_mixture": "num_mixture",
-    "max_seq_len": "max_seq_len",
-    "recurrent_dropout": "recurrent_dropout_keep_prob",
-}
-_TRAIN_OPTIONS = {
-    "batch_size": "batch_size",
-    "lr": "learning_rate",
-    "lr_decay": "decay_rate",
-    "min_lr": "min_learning_rate",
-    "grad_clip": "grad_clip",
-    "kl_weight": "kl_weight",
-    "kl_weight_start": "kl_weight_start",
-    "kl_decay_rate": "kl_decay_rate",
-    "kl_tolerance": "kl_tolerance",
-    "random_scale": "random_scale_factor",
-    "stroke_drop": "augment_stroke_prob",
-    "epochs": "epochs",
-    "steps": "steps",
-    "eval_every": "eval_every",
-    "seed": "seed",
-    "doodles": "doodles_train",
-}
+# Options named after SketchRNNConfig / PretrainConfig fields; None keeps the dataclass default.
+_MODEL_FIELDS = (
+    "enc_rnn_size",
+    "dec_rnn_size",
+    "z_size",
+    "num_mixture",
+    "max_seq_len",
+    "recurrent_dropout_keep_prob",
+)
+_TRAIN_FIELDS = (
+    "batch_size",
+    "learning_rate",
+    "decay_rate",
+    "min_learning_rate",
+    "grad_value_clip",
+    "kl_weight",
+    "kl_weight_start",
+    "kl_decay_rate",
+    "kl_tolerance",
+    "random_scale_factor",
+    "augment_stroke_prob",
+    "epochs",
+    "steps",
+    "eval_every",
+    "seed",
+    "doodles_train",
+)
+# Flags that set a bool field away from its default.
+_SWITCHES = {"unconditional": ("conditional", False), "layer_norm": ("layer_norm", True)}
 
 
-def _given(values: dict[str, Any], names: dict[str, str]) -> dict[str, Any]:
-    return {field: values[opt] for opt, field in names.items() if values[opt] is not None}
+class _PretrainCommand(TyperCommand):
+    """Shows each dataclass-owned default in the help, read from the dataclass itself."""
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        # Imported here, not at start-up: the configs live beside torch, which every other
+        # command would then pay for; only `vinci pretrain --help` needs them.
+        from dataclasses import fields
+
+        from vinci_cli.model.pretrain_config import PretrainConfig
+        from vinci_cli.model.sketch_rnn import SketchRNNConfig
+
+        defaults = {f.name: f.default for cls in (SketchRNNConfig, PretrainConfig)
+                    for f in fields(cls)}
+        for param in self.params:
+            name = param.name or ""
+            if name in defaults and "[default" not in (getattr(param, "help", None) or ""):
+                value = defaults[name]
+                shown = "none" if value is None else value
+                param.help = f"{param.help} [default: {shown}]"  # type: ignore[attr-defined]
+        super().format_help(ctx, formatter)
 
 
 def _progress_callback(progress: Any, task: Any):
     last_nll: list[float | None] = [None]
 
     def on_step(info: Any) -> None:
-        nll = "-" if info.valid_nll is None else f"{info.valid_nll:.3f}"
+        nll = "—" if info.valid_nll is None else f"{info.valid_nll:.3f}"
+        # No training loss before the first logged rows (log_every steps): a dash, not nan.
+        loss = "—" if info.loss is None else f"{info.loss:.3f}"
         if not err_console.is_terminal and info.valid_nll != last_nll[0]:
             # No live bar in a log file: one line per validation instead.
+            terms = (
+                "" if info.loss is None
+                else f" loss {info.loss:.4f} recon {info.recon:.4f} kl {info.kl:.4f}"
+            )
             err_console.print(
-                f"step {info.step}/{info.total_steps} loss {info.loss:.4f} "
-                f"recon {info.recon:.4f} kl {info.kl:.4f} val NLL {nll}",
-                markup=False,
+                f"step {info.step}/{info.total_steps}{terms} val NLL {nll}", markup=False
             )
             last_nll[0] = info.valid_nll
-        progress.update(
-            task,
-            completed=info.step,
-            total=info.total_steps,
-            loss=f"{info.loss:.3f}",
-            nll=nll,
-        )
+        progress.update(task, completed=info.step, total=info.total_steps, loss=loss, nll=nll)
 
     return on_step
 
 
+def _preparing(data: str, doodles: int, shapes: str) -> Any:
+    """A live status line while the data are read or generated. In a log file only the slow
+    case (generating doodles, minutes) gets its one line; a file's errors stay one line."""
+    generating = data == shapes
+    message = (
+        f"generating {doodles} training doodles (--data {shapes}) …" if generating
+        else f"reading {data} …"
+    )
+    if err_console.is_terminal:
+        return err_console.status(message)
+    if generating:
+        err_console.print(message, markup=False)
+    return contextlib.nullcontext()
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("pretrain")
+    @app.command("pretrain", cls=_PretrainCommand)
     def pretrain_cmd(
-        out: Annotated[
-            Path, typer.Option("--out", "-o", help="Run directory (model, checkpoints, curves).")
-        ],
+        run_dir: Annotated[
+            Path | None,
+            typer.Option(
+                "--run-dir",
+                "--out",
+                "-o",
+                metavar="DIR",
+                help="Run directory of a new run (model, checkpoints, curves).",
+            ),
+        ] = None,
         data: Annotated[
             str | None,
             typer.Option(
                 "--data", help="Training data: FILE.npz, FILE.ndjson, or 'shapes' (doodles)."
             ),
         ] = None,
-        epochs: Annotated[int | None, typer.Option(help="Passes over the training set.")] = None,
+        epochs: Annotated[
+            int | None, typer.Option(help="Passes over the training set.")
+        ] = None,
         steps: Annotated[
             int | None, typer.Option(help="Train exactly this many steps (instead of epochs).")
         ] = None,
@@ -87,14 +131,16 @@ def register(app: typer.Typer) -> None:
             DeviceChoice, typer.Option(help="Where torch runs (auto: CUDA when present).")
         ] = DeviceChoice.auto,
         seed: Annotated[int | None, typer.Option(help="Seed: a CPU run repeats exactly.")] = None,
-        enc_size: Annotated[int | None, typer.Option(help="Encoder LSTM units.")] = None,
-        dec_size: Annotated[int | None, typer.Option(help="Decoder LSTM units.")] = None,
+        enc_rnn_size: Annotated[
+            int | None, typer.Option(help="Encoder LSTM units per direction.")
+        ] = None,
+        dec_rnn_size: Annotated[int | None, typer.Option(help="Decoder LSTM units.")] = None,
         z_size: Annotated[int | None, typer.Option(help="Latent vector size.")] = None,
         num_mixture: Annotated[int | None, typer.Option(help="Gaussians in the MDN.")] = None,
         max_seq_len: Annotated[
             int | None, typer.Option(help="Drop sketches longer than this many rows.")
         ] = None,
-        recurrent_dropout: Annotated[
+        recurrent_dropout_keep_prob: Annotated[
             float | None, typer.Option(help="Recurrent dropout keep probability (1 = off).")
         ] = None,
         unconditional: Annotated[
@@ -104,95 +150,101 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--layer-norm", help="Layer-normalised decoder LSTM.")
         ] = False,
         batch_size: Annotated[int | None, typer.Option(help="Sketches per batch.")] = None,
-        lr: Annotated[float | None, typer.Option(help="Initial learning rate.")] = None,
-        lr_decay: Annotated[
+        learning_rate: Annotated[
+            float | None, typer.Option(help="Adam's initial learning rate.")
+        ] = None,
+        decay_rate: Annotated[
             float | None, typer.Option(help="Learning-rate decay per step.")
         ] = None,
-        min_lr: Annotated[float | None, typer.Option(help="Learning-rate floor.")] = None,
-        grad_clip: Annotated[float | None, typer.Option(help="Gradient clip value.")] = None,
+        min_learning_rate: Annotated[
+            float | None, typer.Option(help="Learning-rate floor.")
+        ] = None,
+        grad_value_clip: Annotated[
+            float | None, typer.Option(help="Clip every gradient element to ± this value.")
+        ] = None,
         kl_weight: Annotated[float | None, typer.Option(help="Final KL weight.")] = None,
         kl_weight_start: Annotated[float | None, typer.Option(help="KL weight at step 0.")] = None,
         kl_decay_rate: Annotated[
             float | None, typer.Option(help="KL-weight annealing rate per step.")
         ] = None,
         kl_tolerance: Annotated[float | None, typer.Option(help="KL floor (KL_min).")] = None,
-        random_scale: Annotated[
+        random_scale_factor: Annotated[
             float | None, typer.Option(help="Augmentation: random x/y scale ± this factor.")
         ] = None,
-        stroke_drop: Annotated[
+        augment_stroke_prob: Annotated[
             float | None, typer.Option(help="Augmentation: point-drop probability.")
         ] = None,
         eval_every: Annotated[
             int | None, typer.Option(help="Also validate every N steps (always per epoch).")
         ] = None,
-        doodles: Annotated[
+        doodles_train: Annotated[
             int | None, typer.Option(help="--data shapes: number of training doodles.")
         ] = None,
         float16: Annotated[
             bool, typer.Option("--float16", help="Store the model weights at half precision.")
         ] = False,
         resume: Annotated[
-            bool, typer.Option("--resume", help="Continue the run in --out where it stopped.")
-        ] = False,
+            Path | None,
+            typer.Option(
+                "--resume",
+                metavar="DIR",
+                help="Continue the run in DIR (--epochs or --steps may extend it).",
+            ),
+        ] = None,
     ) -> None:
-        """Pre-train a Sketch-RNN (Ha & Eck 2017) and checkpoint it into --out."""
+        """Pre-train a Sketch-RNN (Ha & Eck 2017) and checkpoint it into --run-dir."""
         from vinci_cli.device import resolve_device
         from vinci_cli.model import pretrain as engine
+        from vinci_cli.model.pretrain_config import PretrainConfig
+        from vinci_cli.model.pretrain_data import SHAPES
         from vinci_cli.model.sketch_rnn import SketchRNNConfig
 
         values = dict(locals())
-        model_over = _given(values, _MODEL_OPTIONS)
-        train_over = _given(values, _TRAIN_OPTIONS)
-        if unconditional:
-            model_over["conditional"] = False
-        if layer_norm:
-            model_over["layer_norm"] = True
+        model_over = {k: values[k] for k in _MODEL_FIELDS if values[k] is not None}
+        train_over = {k: values[k] for k in _TRAIN_FIELDS if values[k] is not None}
+        for flag, (field, value) in _SWITCHES.items():
+            if values[flag]:
+                model_over[field] = value
         if float16:
             train_over["float16"] = True
         if epochs is not None and steps is not None:
             raise InputError("give --epochs or --steps, not both")
         dev = resolve_device(device.value)
 
-        if resume:
-            flags = {
-                "data": data,
-                **values,
-                "unconditional": unconditional or None,
-                "layer_norm": layer_norm or None,
-                "float16": float16 or None,
-            }
+        if resume is not None:
+            given = {"run_dir": run_dir, "data": data, **model_over, **train_over}
             fixed = [
-                "--" + opt.replace("_", "-")
-                for opt in (
-                    "data",
-                    *_MODEL_OPTIONS,
-                    *_TRAIN_OPTIONS,
-                    "unconditional",
-                    "layer_norm",
-                    "float16",
-                )
-                if opt not in ("epochs", "steps") and flags[opt] is not None
+                "--" + ("unconditional" if k == "conditional" else k).replace("_", "-")
+                for k, v in given.items()
+                if v is not None and k not in ("epochs", "steps")
             ]
             if fixed:
                 raise InputError(
-                    f"--resume continues the settings saved in {out}; drop {', '.join(fixed)}"
+                    f"--resume continues the settings saved in {resume}; drop {', '.join(fixed)}"
                 )
-            run = engine.Pretrainer.resume(out, dev, epochs=epochs, steps=steps)
+            saved_data, saved_cfg, _ = engine.load_settings(resume)
+            engine.read_checkpoint(resume)  # a damaged or old checkpoint fails before the data
+            with _preparing(saved_data, saved_cfg.doodles_train, SHAPES):
+                run = engine.Pretrainer.resume(resume, dev, epochs=epochs, steps=steps)
+            target = resume
         else:
+            if run_dir is None:
+                raise InputError("--run-dir is required for a new run (or --resume DIR)")
             if data is None:
                 raise InputError("--data is required (FILE.npz, FILE.ndjson or 'shapes')")
-            if (out / engine.TRAINER_FILE).exists():
-                raise InputError(f"--out {out} already holds a run; use --resume or a new folder")
+            if engine.holds_run(run_dir):
+                raise InputError(
+                    f"--run-dir {run_dir} already holds a run; use --resume {run_dir} "
+                    f"or a new folder"
+                )
             try:
-                cfg = engine.PretrainConfig(**train_over)
+                cfg = PretrainConfig(**train_over)
                 model_cfg = SketchRNNConfig(**model_over)
             except ValueError as exc:
                 raise InputError(str(exc)) from None
-            if data == engine.SHAPES:
-                err_console.print(
-                    f"generating {cfg.doodles_train} training doodles …", markup=False
-                )
-            run = engine.Pretrainer(out, data, cfg, model_cfg, dev)
+            with _preparing(data, cfg.doodles_train, SHAPES):
+                run = engine.Pretrainer(run_dir, data, cfg, model_cfg, dev)
+            target = run_dir
 
         c = run.model_config
         err_console.print(
@@ -205,7 +257,7 @@ def register(app: typer.Typer) -> None:
         with step_progress("pretrain", "loss {task.fields[loss]}  val NLL {task.fields[nll]}",
                            tty_only=False) as progress:
             task = progress.add_task(
-                "pretrain", total=run.total_steps, completed=run.step, loss="-", nll="-"
+                "pretrain", total=run.total_steps, completed=run.step, loss="—", nll="—"
             )
             result = run.run(_progress_callback(progress, task))
 
@@ -218,7 +270,7 @@ def register(app: typer.Typer) -> None:
         if result.interrupted:
             err_console.print(
                 f"interrupted: checkpoint saved at {summary}; continue with "
-                f"`vinci pretrain -o {out} --resume`",
+                f"`vinci pretrain --resume {target}`",
                 markup=False,
             )
             raise typer.Exit(130)

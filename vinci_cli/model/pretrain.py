@@ -1,24 +1,20 @@
-"""Sketch-RNN pre-training (Ha & Eck 2017, §3.3; magenta's ``sketch_rnn_train.py``).
-
-Data are stroke-3 pixel sketches (a sketch-rnn ``.npz``, a Quick, Draw! ``.ndjson`` or
-Vinci's own doodles, :mod:`vinci_cli.sketch.doodles`). As in magenta's ``DataLoader``: sketches
-longer than ``max_seq_len`` rows are dropped, offsets are clipped to ±``offset_limit``
-pixels and divided by the training set's scale factor (the std of its offsets, stored in
-the model config as ``scale_factor``); every batch is augmented (a random x/y scale and
-random dropping of points inside strokes) and padded to stroke-5 of ``N_max`` rows with
-end tokens.
+"""Sketch-RNN pre-training: the loop and its checkpoints (Ha & Eck 2017, §3.3; magenta's
+``sketch_rnn_train.py``).
 
 The loss is ``L_R + w_KL · max(L_KL, KL_min)`` (eq. 12) with magenta's KL-weight annealing
-``w_step = w − (w − w_start)·R^step``, the learning rate decays as
-``(lr − lr_min)·decay^step + lr_min``, and gradients are clipped elementwise to
-±``grad_clip`` (magenta's ``clip_by_value``). Adam optimises.
+and learning-rate decay (:mod:`vinci_cli.model.pretrain_config`); gradients are clipped
+elementwise to ±``grad_value_clip`` (magenta's ``clip_by_value``) and Adam optimises. The
+data and batches are :mod:`vinci_cli.model.pretrain_data`.
 
 A run directory holds the model (``model.safetensors`` + ``config.json``, loadable as a
-model directory), ``trainer.pt`` (optimizer and run state), ``pretrain.json`` (the run's
-settings), ``metrics.csv`` and ``loss.png``; every file is written atomically at each
-epoch's end, at the end of the run and on Ctrl-C. The data order of epoch ``e`` is a
-permutation derived from ``(seed, e)`` and the randomness of step ``t`` from
-``(seed, t)``, so a resumed run continues exactly as an uninterrupted one.
+model directory), the checkpoint (``checkpoint.safetensors``: full-precision weights and
+Adam moments; ``checkpoint.json``: format, ``format_version``, step, metrics rows, wall
+time), ``pretrain.json`` (the run's settings), ``metrics.csv`` and ``loss.png``. Every file
+is written atomically at each epoch's end, at the end of the run and on Ctrl-C,
+``checkpoint.json`` last. There is no generator state to save: the data order of epoch
+``e`` is a permutation derived from ``(seed, e)`` and the randomness of step ``t`` from
+``(seed, t)``, so a resumed run continues exactly as an uninterrupted one. No pickle is
+ever read: the old ``trainer.pt`` checkpoints are refused.
 """
 
 from __future__ import annotations
@@ -27,349 +23,112 @@ import csv
 import io
 import json
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from safetensors import SafetensorError
+from safetensors.torch import load as st_load
+from safetensors.torch import save as st_save
 
 from vinci_cli import fileio
-from vinci_cli.errors import DataFormatError, InputError, TrainingError
+from vinci_cli.errors import InputError, TrainingError
+from vinci_cli.model.pretrain_config import PretrainConfig, kl_weight, learning_rate
+from vinci_cli.model.pretrain_data import (
+    SketchBatch,
+    Sketches,
+    Splits,
+    epoch_batches,
+    load_data,
+    make_batch,
+    prepare,
+    steps_per_epoch,
+)
+from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
 from vinci_cli.seeding import derive_seed, torch_generator
 from vinci_cli.sketch import strokes as S
 
-TRAINER_FILE = "trainer.pt"
+CHECKPOINT_FILE = "checkpoint.json"
+CHECKPOINT_WEIGHTS = "checkpoint.safetensors"
+CHECKPOINT_FORMAT = "vinci-pretrain-checkpoint"
+CHECKPOINT_VERSION = 2
+"""Version 1 was the pickled ``trainer.pt``; version 2 is safetensors + JSON."""
+OLD_CHECKPOINT_FILE = "trainer.pt"
 SETTINGS_FILE = "pretrain.json"
 METRICS_FILE = "metrics.csv"
 CURVE_FILE = "loss.png"
-SHAPES = "shapes"
-"""The ``--data`` value that trains on Vinci's own procedural doodles."""
-
-Sketches = list[NDArray[np.float32]]
 
 
-# --------------------------------------------------------------------------- settings
+def holds_run(out_dir: str | Path) -> bool:
+    """Whether ``out_dir`` already holds a pre-training run (either checkpoint format)."""
+    out = Path(out_dir)
+    return (out / CHECKPOINT_FILE).exists() or (out / OLD_CHECKPOINT_FILE).exists()
 
 
-@dataclass(frozen=True)
-class PretrainConfig:
-    """Training hyperparameters; defaults follow magenta's sketch_rnn HParams."""
-
-    batch_size: int = 100
-    """Sketches per minibatch."""
-    learning_rate: float = 1e-3
-    """Adam's initial learning rate."""
-    decay_rate: float = 0.9999
-    """Per-step learning-rate decay: lr_t = (lr − lr_min)·decay^t + lr_min."""
-    min_learning_rate: float = 1e-5
-    """The floor the learning rate decays to."""
-    grad_clip: float = 1.0
-    """Clip every gradient element to ±grad_clip (magenta's clip_by_value)."""
-    kl_weight: float = 0.5
-    """Final weight w_KL of the KL term (eq. 12)."""
-    kl_weight_start: float = 0.01
-    """KL weight at step 0; annealed towards kl_weight."""
-    kl_decay_rate: float = 0.99995
-    """Annealing rate R: w_t = w − (w − w_start)·R^t."""
-    kl_tolerance: float = 0.2
-    """KL_min: the KL term is max(L_KL, kl_tolerance), so small KL is not pushed lower."""
-    random_scale_factor: float = 0.15
-    """Augmentation: x and y are scaled by independent factors in [1 − f, 1 + f]."""
-    augment_stroke_prob: float = 0.10
-    """Augmentation: probability of dropping a point inside a stroke (merging its offset)."""
-    offset_limit: float = 1000.0
-    """Offsets are clipped to ±offset_limit pixels before normalising (magenta's limit)."""
-    length_pool: int = 20
-    """Batches per length-sorting pool: each epoch's shuffled data is cut into pools of this
-    many batches and sorted by length inside a pool, so a batch pads only to its own longest
-    sketch (1 = plain random batches)."""
-    epochs: int = 10
-    """Passes over the training set (ignored when ``steps`` is set)."""
-    steps: int | None = None
-    """Train for exactly this many optimizer steps instead of ``epochs``."""
-    eval_every: int | None = None
-    """Also validate every this many steps (validation always runs at each epoch's end)."""
-    log_every: int = 10
-    """Steps per averaged training row in metrics.csv."""
-    seed: int = 0
-    """Seeds the initial weights, the data order, augmentation, z samples and dropout."""
-    doodles_train: int = 20000
-    """``--data shapes``: number of generated training doodles."""
-    doodles_valid: int | None = None
-    """``--data shapes``: validation doodles (None: 5 % of doodles_train, at least 10)."""
-    doodles_test: int | None = None
-    """``--data shapes``: test doodles (None: as many as validation)."""
-    float16: bool = False
-    """Store the saved model weights at half precision (the embedded default does)."""
-
-    def __post_init__(self) -> None:
-        positive_ints = ("batch_size", "epochs", "log_every", "length_pool")
-        for name in positive_ints:
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise InputError(
-                    f"--{name.replace('_', '-')} must be a positive integer, got {value!r}"
-                )
-        for name in ("steps", "eval_every"):
-            value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value < 1):
-                raise InputError(
-                    f"--{name.replace('_', '-')} must be a positive integer, got {value!r}"
-                )
-        for name in ("learning_rate", "grad_clip", "offset_limit"):
-            if not getattr(self, name) > 0:
-                raise InputError(
-                    f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)!r}"
-                )
-        for name in ("decay_rate", "kl_decay_rate"):
-            if not 0 < getattr(self, name) <= 1:
-                raise InputError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
-        for name in ("random_scale_factor", "augment_stroke_prob"):
-            if not 0 <= getattr(self, name) < 1:
-                raise InputError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
-        if min(self.kl_weight, self.kl_weight_start, self.kl_tolerance, self.min_learning_rate) < 0:
-            raise InputError("KL weights, kl_tolerance and min_learning_rate must be >= 0")
-        if (
-            self.doodles_train < 1
-            or (self.doodles_valid is not None and self.doodles_valid < 1)
-            or (self.doodles_test is not None and self.doodles_test < 0)
-        ):
-            raise InputError("doodle counts must be positive (test may be 0)")
-
-    @property
-    def doodle_counts(self) -> tuple[int, int, int]:
-        """(train, valid, test) sizes of the generated doodle set."""
-        valid = self.doodles_valid
-        if valid is None:
-            valid = max(10, self.doodles_train // 20)
-        test = valid if self.doodles_test is None else self.doodles_test
-        return self.doodles_train, valid, test
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PretrainConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in known})
-
-
-def learning_rate(cfg: PretrainConfig, step: int) -> float:
-    """lr_t = (lr − lr_min)·decay^t + lr_min (magenta)."""
-    return (
-        cfg.learning_rate - cfg.min_learning_rate
-    ) * cfg.decay_rate**step + cfg.min_learning_rate
-
-
-def kl_weight(cfg: PretrainConfig, step: int) -> float:
-    """w_t = w − (w − w_start)·R^t: Ha & Eck §3.3's annealing, in magenta's parametrisation."""
-    return cfg.kl_weight - (cfg.kl_weight - cfg.kl_weight_start) * cfg.kl_decay_rate**step
-
-
-# --------------------------------------------------------------------------- data
-
-
-class Splits(NamedTuple):
-    """Stroke-3 sketches per split (pixels, or model units after :func:`prepare`)."""
-
-    train: Sketches
-    valid: Sketches
-    test: Sketches
-
-
-def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
-    """Read ``spec``: ``shapes`` (generated doodles), a ``.npz`` or a ``.ndjson`` file.
-
-    An ``.ndjson`` file has no splits: a permutation derived from ``cfg.seed`` sends 90 % of
-    its drawings to train and 5 % each to valid and test.
-    """
-    cfg = cfg or PretrainConfig()
-    text = str(spec)
-    if text == SHAPES:
-        from vinci_cli.sketch.doodles import doodle_dataset
-
-        d = doodle_dataset(*cfg.doodle_counts, seed=cfg.seed)
-        return Splits(
-            *([np.asarray(s, dtype=np.float32) for s in d[k]] for k in ("train", "valid", "test"))
-        )
-    path = Path(text)
-    suffix = path.suffix.lower()
-    from vinci_cli.sketch import formats as vdata
-
-    if suffix == ".npz":
-        splits = vdata.load_npz(path)
-        out = Splits(splits["train"], splits["valid"], splits["test"])
-    elif suffix == ".ndjson":
-        records = vdata.read_ndjson(path)
-        order = np.random.default_rng([cfg.seed, 7]).permutation(len(records))
-        sk = [np.asarray(records[i].strokes, dtype=np.float32) for i in order]
-        n_hold = max(1, len(sk) // 20) if len(sk) >= 3 else 0
-        out = Splits(sk[2 * n_hold :], sk[:n_hold] or sk[:1], sk[n_hold : 2 * n_hold])
-    else:
+def load_settings(out_dir: str | Path) -> tuple[str, PretrainConfig, SketchRNNConfig]:
+    """The data spec and configs a run in ``out_dir`` was started with (``pretrain.json``)."""
+    out = Path(out_dir)
+    _refuse_old_checkpoint(out)
+    path = out / SETTINGS_FILE
+    if not path.is_file() or not (out / CHECKPOINT_FILE).is_file():
         raise InputError(
-            f"--data {text}: expected a .npz or .ndjson file, or '{SHAPES}' for Vinci's doodles"
+            f"--resume: {out} holds no pre-training checkpoint "
+            f"({SETTINGS_FILE} and {CHECKPOINT_FILE})"
         )
-    if not out.train:
-        raise DataFormatError(f"{path}: the training split holds no sketches")
-    if not out.valid:
-        raise DataFormatError(f"{path}: the validation split holds no sketches")
-    return out
+    try:
+        settings = json.loads(path.read_text(encoding="utf-8"))
+        cfg = PretrainConfig.from_dict(settings["pretrain"])
+        model_cfg = SketchRNNConfig.from_dict(settings["model_request"])
+        data = str(settings["data"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"--resume: {path} is unreadable ({exc})") from None
+    return data, cfg, model_cfg
 
 
-class Prepared(NamedTuple):
-    """Data ready for training: normalised splits, the scale factor and N_max."""
-
-    splits: Splits
-    scale_factor: float
-    max_len: int
-    dropped: int
-
-
-def prepare(splits: Splits, max_seq_len: int, offset_limit: float) -> Prepared:
-    """Filter by length, clip offsets, normalise by the training set's scale factor.
-
-    ``max_len`` (N_max, the padded length) is the longest kept sketch, as in magenta.
-    """
-
-    def keep(sketches: Sketches) -> Sketches:
-        return [S.clip_offsets(s, offset_limit) for s in sketches if 0 < len(s) <= max_seq_len]
-
-    kept = Splits(keep(splits.train), keep(splits.valid), keep(splits.test))
-    dropped = sum(map(len, splits)) - sum(map(len, kept))
-    if not kept.train or not kept.valid:
-        raise DataFormatError(
-            f"no training or validation sketch has 1..{max_seq_len} rows (--max-seq-len)"
+def _refuse_old_checkpoint(out: Path) -> None:
+    old = out / OLD_CHECKPOINT_FILE
+    if old.exists() and not (out / CHECKPOINT_FILE).exists():
+        # A pickle can run code when loaded: it is never opened, only refused.
+        raise InputError(
+            f"--resume: {old} is a pre-training checkpoint of the old format version 1 "
+            f"(pickle); it cannot be resumed, start a new run"
         )
-    scale = S.dataset_scale_factor(kept.train)
-    norm = Splits(*([S.normalise(s, scale) for s in split] for split in kept))
-    max_len = max(len(s) for split in kept for s in split)
-    return Prepared(norm, scale, max_len, dropped)
 
 
-def random_scale(
-    sketch: NDArray[np.float32], factor: float, rng: np.random.Generator
-) -> NDArray[np.float32]:
-    """Scale x and y by independent factors uniform in [1 − factor, 1 + factor] (magenta)."""
-    sx, sy = 1.0 + factor * (2.0 * rng.random(2) - 1.0)
-    out = np.array(sketch, dtype=np.float32, copy=True)
-    out[:, 0] *= np.float32(sx)
-    out[:, 1] *= np.float32(sy)
-    return out
-
-
-def augment_strokes(
-    sketch: NDArray[np.float32], prob: float, rng: np.random.Generator
-) -> NDArray[np.float32]:
-    """Drop points inside strokes with probability ``prob``, merging their offsets.
-
-    magenta's ``augment_strokes``: a point may be dropped only when it and the previous row
-    are pen-down and it is at least the third point of its stroke, so stroke ends survive
-    and the drawing keeps its shape.
-    """
-    s3 = S.as_stroke3(sketch)
-    if prob <= 0 or len(s3) < 3:
-        return s3
-    u = rng.random(len(s3))
-    rows: list[list[float]] = []
-    prev_lift, count = 1.0, 0
-    for i, (dx, dy, lift) in enumerate(s3.tolist()):
-        count = 0 if (lift == 1 or prev_lift == 1) else count + 1
-        if lift == 0 and prev_lift == 0 and count > 2 and u[i] < prob:
-            rows[-1][0] += dx
-            rows[-1][1] += dy
-        else:
-            rows.append([dx, dy, lift])
-            prev_lift = lift
-    return np.asarray(rows, dtype=np.float32)
-
-
-class Batch(NamedTuple):
-    """A padded stroke-5 batch of targets and the real lengths (rows before the end)."""
-
-    x5: NDArray[np.float32]
-    lengths: NDArray[np.int64]
-
-
-def pad_batch(sketches: Sequence[NDArray[np.float32]], max_len: int) -> Batch:
-    """Stroke-5 ``(B, max_len, 5)``: each sketch's rows, then end tokens ``(0,0,0,0,1)``."""
-    x5 = np.zeros((len(sketches), max_len, 5), dtype=np.float32)
-    x5[:, :, 4] = 1.0
-    lengths = np.zeros(len(sketches), dtype=np.int64)
-    for i, s in enumerate(sketches):
-        n = len(s)
-        if n > max_len:
-            raise ValueError(f"sketch {i} has {n} rows, more than max_len={max_len}")
-        x5[i, :n] = S.stroke3_to_stroke5(s, end=False)
-        lengths[i] = n
-    return Batch(x5, lengths)
-
-
-def make_batch(
-    sketches: Sketches,
-    indices: Sequence[int],
-    max_len: int,
-    cfg: PretrainConfig,
-    rng: np.random.Generator | None,
-) -> Batch:
-    """Augmented (``rng`` given) or plain (``rng`` None) padded batch of ``indices``."""
-    chosen = []
-    for i in indices:
-        s = sketches[int(i)]
-        if rng is not None:
-            s = random_scale(s, cfg.random_scale_factor, rng)
-            s = augment_strokes(s, cfg.augment_stroke_prob, rng)
-        chosen.append(s)
-    # Pad to the batch's own longest sketch + one end token (never beyond N_max); the
-    # loss is rescaled to N_max by :func:`batch_losses`.
-    return pad_batch(chosen, min(max_len, max(len(c) for c in chosen) + 1))
-
-
-def batch_losses(
-    model: SketchRNN,
-    batch: Batch,
-    n_max: int,
-    device: torch.device,
-    generator: torch.Generator | None,
-) -> Losses:
-    """The model's loss terms on ``batch``, normalised by ``N_max`` as in magenta.
-
-    The model divides its sums by the batch's padded length T; multiplying by T / N_max
-    gives magenta's normalisation. Only the repeated end tokens after the first (which
-    carry nothing to learn) are left out of L_p.
-    """
-    x5, lengths = _tensors(batch, device)
-    out = model.losses(x5, lengths, generator)
-    k = x5.shape[1] / n_max
-    return Losses(out.recon * k, out.kl, out.offset * k, out.pen * k)
-
-
-def steps_per_epoch(n_train: int, batch_size: int) -> int:
-    """Full batches per epoch (a short last batch is dropped; a tiny set gives one batch)."""
-    return max(1, n_train // batch_size)
-
-
-def epoch_batches(
-    seed: int, epoch: int, lengths: NDArray[np.int64], batch_size: int, pool: int
-) -> list[NDArray[np.int64]]:
-    """The batches of ``epoch``, derived from ``(seed, epoch)`` only.
-
-    A permutation of the training set is cut into pools of ``pool`` batches; each pool is
-    sorted by sketch length and cut into batches, and the batches are shuffled.
-    """
-    n = len(lengths)
-    rng = np.random.default_rng([seed, 1, epoch])
-    order = rng.permutation(n)[: steps_per_epoch(n, batch_size) * batch_size]
-    batches: list[NDArray[np.int64]] = []
-    chunk = batch_size * pool
-    for lo in range(0, len(order), chunk):
-        part = order[lo : lo + chunk]
-        part = part[np.argsort(lengths[part], kind="stable")]
-        batches += [part[k : k + batch_size] for k in range(0, len(part), batch_size)]
-    return [batches[k] for k in rng.permutation(len(batches))]
+def read_checkpoint(out_dir: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """``checkpoint.json`` (checked for its format and version) and its tensors."""
+    out = Path(out_dir)
+    _refuse_old_checkpoint(out)
+    path = out / CHECKPOINT_FILE
+    try:
+        state = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"--resume: {path} is unreadable ({exc})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise InputError(f"--resume: {path} is not a {CHECKPOINT_FORMAT} file")
+    if state.get("format_version") != CHECKPOINT_VERSION:
+        raise InputError(
+            f"--resume: {path} has format_version {state.get('format_version')!r}; this Vinci "
+            f"resumes version {CHECKPOINT_VERSION} only"
+        )
+    missing = [k for k in ("step", "rows", "elapsed") if k not in state]
+    if missing:
+        raise InputError(f"--resume: {path} is damaged (no {', '.join(missing)})")
+    weights = out / str(state.get("weights", CHECKPOINT_WEIGHTS))
+    try:
+        tensors = st_load(weights.read_bytes())
+    except (OSError, SafetensorError) as exc:
+        raise InputError(f"--resume: cannot read the checkpoint {weights} ({exc})") from None
+    return state, tensors
 
 
 # --------------------------------------------------------------------------- run
+
 
 
 class StepInfo(NamedTuple):
@@ -378,9 +137,10 @@ class StepInfo(NamedTuple):
     step: int
     total_steps: int
     epoch: int
-    loss: float
-    recon: float
-    kl: float
+    loss: float | None
+    """Mean training loss of the latest logged rows; None before the first (step < log_every)."""
+    recon: float | None
+    kl: float | None
     valid_nll: float | None
     """Latest validation per-step pixel NLL (``vinci score``'s definition)."""
     valid_recon: float | None
@@ -416,8 +176,28 @@ METRIC_FIELDS = (
 )
 
 
-def _tensors(batch: Batch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+def _tensors(batch: SketchBatch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     return (torch.from_numpy(batch.x5).to(device), torch.from_numpy(batch.lengths).to(device))
+
+
+def batch_losses(
+    model: SketchRNN,
+    batch: SketchBatch,
+    n_max: int,
+    device: torch.device,
+    generator: torch.Generator | None,
+) -> Losses:
+    """The model's loss terms on ``batch``, normalised by ``N_max`` as in magenta.
+
+    The model divides its sums by the batch's padded length T; multiplying by T / N_max
+    gives magenta's normalisation. Only the repeated end tokens after the first (which
+    carry nothing to learn) are left out of L_p.
+    """
+    x5, lengths = _tensors(batch, device)
+    out = model.losses(x5, lengths, generator)
+    k = x5.shape[1] / n_max
+    return Losses(out.recon * k, out.kl, out.offset * k, out.pen * k)
+
 
 
 @torch.no_grad()
@@ -453,8 +233,6 @@ def evaluate(
     if not model.config.conditional:
         result["loss"] = result["recon"]
     if pixels is not None:
-        from vinci_cli.model.sketch_rnn import sketch_nll
-
         result["nll"] = float(np.mean(sketch_nll(model, list(pixels))))
     model.train(was_training)
     return result
@@ -463,12 +241,6 @@ def evaluate(
 def _build_model(config: SketchRNNConfig, seed: int) -> SketchRNN:
     """A fresh model whose initial weights are fixed by ``seed``."""
     return SketchRNN(config, generator=torch_generator(derive_seed(seed, 5, 0)))
-
-
-def _save_torch(path: Path, obj: Any) -> None:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    fileio.write_bytes(path, buf.getvalue())
 
 
 def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -482,7 +254,7 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def plot_curves(path: Path, rows: list[dict[str, Any]]) -> None:
     """Loss curves (train loss/recon, validation recon and NLL) as a PNG, atomically."""
-    import matplotlib
+    import matplotlib  # heavy and only needed for the PNG: imported when plotting
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
@@ -576,33 +348,20 @@ class Pretrainer:
     ) -> Pretrainer:
         """Reopen a run directory; ``epochs``/``steps`` may extend the run."""
         out = Path(out_dir)
-        settings_path, trainer_path = out / SETTINGS_FILE, out / TRAINER_FILE
-        if not settings_path.is_file() or not trainer_path.is_file():
-            raise InputError(
-                f"--resume: {out} holds no pre-training checkpoint "
-                f"({SETTINGS_FILE} and {TRAINER_FILE})"
-            )
-        try:
-            settings = json.loads(settings_path.read_text(encoding="utf-8"))
-            cfg = PretrainConfig.from_dict(settings["pretrain"])
-            model_cfg = SketchRNNConfig.from_dict(settings["model_request"])
-            data = settings["data"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise InputError(f"--resume: {settings_path} is unreadable ({exc})") from None
+        data, cfg, model_cfg = load_settings(out)
         if epochs is not None:
             cfg = replace(cfg, epochs=epochs, steps=None)
         if steps is not None:
             cfg = replace(cfg, steps=steps)
+        state, tensors = read_checkpoint(out)
         run = cls(out, data, cfg, model_cfg, device, splits=splits)
         try:
-            state = torch.load(trainer_path, map_location=device, weights_only=False)
             saved = SketchRNN.load(out, device=device)
-        except Exception as exc:  # a damaged checkpoint: say which file, not a traceback
-            raise InputError(f"--resume: cannot read the checkpoint in {out} ({exc})") from None
+        except InputError as exc:
+            raise InputError(f"--resume: {exc}") from None
         if saved.config != run.model_config:
             raise InputError(f"--resume: {out}'s model does not match its data and settings")
-        run.model.load_state_dict(state["model"])
-        run.optimizer.load_state_dict(state["optimizer"])
+        run._load_tensors(tensors, out / CHECKPOINT_WEIGHTS)
         run.step = int(state["step"])
         run.rows = list(state["rows"])
         run.elapsed = float(state["elapsed"])
@@ -611,8 +370,36 @@ class Pretrainer:
         run.last_train = dict(train_rows[-1]) if train_rows else {}
         return run
 
+    def _load_tensors(self, tensors: dict[str, torch.Tensor], path: Path) -> None:
+        """Model weights and Adam moments from :meth:`_tensors_to_save`'s names."""
+        model = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
+        adam: dict[int, dict[str, torch.Tensor]] = {}
+        for key, value in tensors.items():
+            if key.startswith("adam."):
+                _, index, name = key.split(".", 2)
+                adam.setdefault(int(index), {})[name] = value
+        try:
+            self.model.load_state_dict(model)
+            # The param groups are this run's own (lr is set every step), the state is saved.
+            groups = self.optimizer.state_dict()["param_groups"]
+            self.optimizer.load_state_dict({"state": adam, "param_groups": groups})
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise InputError(f"--resume: {path} does not match the run's model ({exc})") from None
+
+    def _tensors_to_save(self) -> dict[str, torch.Tensor]:
+        # Full-precision weights here make resume exact even when the model is stored float16.
+        out = {
+            f"model.{k}": v.detach().cpu().clone().contiguous()
+            for k, v in self.model.state_dict().items()
+        }
+        for index, state in self.optimizer.state_dict()["state"].items():
+            for name, value in state.items():
+                out[f"adam.{index}.{name}"] = value.detach().cpu().clone().contiguous()
+        return out
+
     def save(self) -> None:
-        """Checkpoint everything (atomic files; the model's config.json is written last)."""
+        """Checkpoint everything atomically; ``checkpoint.json`` is written last, so a run
+        directory with one always has every file it names."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         fileio.write_json(
             self.out_dir / SETTINGS_FILE,
@@ -625,17 +412,9 @@ class Pretrainer:
                 "dropped": self.prep.dropped,
             },
         )
-        # Full-precision weights in the trainer state make resume exact under float16 storage.
-        _save_torch(
-            self.out_dir / TRAINER_FILE,
-            {
-                "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
-                "optimizer": self.optimizer.state_dict(),
-                "step": self.step,
-                "rows": self.rows,
-                "elapsed": self.elapsed,
-                "last_valid": self.last_valid,
-            },
+        fileio.write_bytes(
+            self.out_dir / CHECKPOINT_WEIGHTS,
+            st_save(self._tensors_to_save(), metadata={"format": CHECKPOINT_FORMAT}),
         )
         _write_metrics(self.out_dir / METRICS_FILE, self.rows)
         plot_curves(self.out_dir / CURVE_FILE, self.rows)
@@ -646,6 +425,20 @@ class Pretrainer:
                 "source": f"vinci pretrain --data {self.data}",
                 "step": self.step,
                 "valid": self.last_valid,
+            },
+        )
+        fileio.write_json(
+            self.out_dir / CHECKPOINT_FILE,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "format_version": CHECKPOINT_VERSION,
+                "weights": CHECKPOINT_WEIGHTS,
+                "step": self.step,
+                # No generator state: every draw derives from (seed, step), see the module doc.
+                "seed": self.cfg.seed,
+                "elapsed": self.elapsed,
+                "last_valid": self.last_valid,
+                "rows": self.rows,
             },
         )
 
@@ -693,7 +486,7 @@ class Pretrainer:
             )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_value_(self.model.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_value_(self.model.parameters(), cfg.grad_value_clip)
         self.optimizer.step()
         self.step += 1
         return {
@@ -770,15 +563,15 @@ class Pretrainer:
                     self.save()
                     t_mark = time.perf_counter()
                 if on_step is not None:
-                    last, nan = self.last_train, float("nan")
+                    last = self.last_train
                     on_step(
                         StepInfo(
                             self.step,
                             total,
                             self.step // per,
-                            last.get("loss", nan),
-                            last.get("recon", nan),
-                            last.get("kl", nan),
+                            last.get("loss"),
+                            last.get("recon"),
+                            last.get("kl"),
                             self.last_valid.get("nll"),
                             self.last_valid.get("recon"),
                         )
