@@ -204,9 +204,59 @@ def test_resume_equals_uninterrupted_run(tmp_path, tiny_splits) -> None:
     P.pretrain(tmp_path / "r", "shapes", _cfg(steps=4), TINY, splits=tiny_splits)
     resumed = P.resume_pretrain(tmp_path / "r", steps=8, splits=tiny_splits)
     assert straight.step == resumed.step == 8
-    ws, wr = _weights(tmp_path / "s"), _weights(tmp_path / "r")
-    assert all(torch.equal(ws[k], wr[k]) for k in ws)
+    # Bit-identical: every weight and every Adam moment (and Adam's step count).
+    (js, ts), (jr, tr) = P.read_checkpoint(tmp_path / "s"), P.read_checkpoint(tmp_path / "r")
+    assert set(ts) == set(tr) and any(k.startswith("adam.") for k in ts)
+    assert all(torch.equal(ts[k], tr[k]) for k in ts)
     assert straight.valid == resumed.valid
+    drop_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in js["rows"]]
+    assert drop_wall == [{k: v for k, v in r.items() if k != "wall_s"} for r in jr["rows"]]
+
+
+def test_checkpoint_is_safetensors_and_json(tmp_path, tiny_splits) -> None:
+    import json
+
+    P.pretrain(tmp_path / "c", "shapes", _cfg(steps=2), TINY, splits=tiny_splits)
+    doc = json.loads((tmp_path / "c" / P.CHECKPOINT_FILE).read_text())
+    assert doc["format"] == P.CHECKPOINT_FORMAT and doc["format_version"] == P.CHECKPOINT_VERSION
+    assert doc["step"] == 2 and doc["weights"] == P.CHECKPOINT_WEIGHTS
+    assert not (tmp_path / "c" / P.OLD_CHECKPOINT_FILE).exists()
+
+
+def test_old_pickle_checkpoint_is_refused_unread(tmp_path, tiny_splits, monkeypatch) -> None:
+    import pickle
+
+    run = tmp_path / "old"
+    P.pretrain(run, "shapes", _cfg(steps=2), TINY, splits=tiny_splits)
+    (run / P.CHECKPOINT_FILE).unlink()
+    (run / P.OLD_CHECKPOINT_FILE).write_bytes(pickle.dumps({"step": 2}))
+
+    def no_unpickling(*_a, **_k):
+        raise AssertionError("the old checkpoint was unpickled")
+
+    monkeypatch.setattr(torch, "load", no_unpickling)
+    monkeypatch.setattr(pickle, "load", no_unpickling)
+    monkeypatch.setattr(pickle, "loads", no_unpickling)
+    with pytest.raises(InputError, match="old format version") as info:
+        P.resume_pretrain(run, splits=tiny_splits)
+    message = str(info.value)
+    assert "\n" not in message and str(run / P.OLD_CHECKPOINT_FILE) in message
+    assert "cannot be resumed" in message
+    assert P.holds_run(run)
+
+
+def test_saved_settings_with_the_old_grad_clip_key_are_an_error() -> None:
+    with pytest.raises(InputError, match="grad_clip"):
+        PC.PretrainConfig.from_dict({"grad_clip": 1.0})
+    assert PC.PretrainConfig.from_dict({"grad_value_clip": 0.5}).grad_value_clip == 0.5
+
+
+def test_no_training_loss_before_the_first_logged_rows(tmp_path, tiny_splits) -> None:
+    seen: list[P.StepInfo] = []
+    P.pretrain(tmp_path / "n", "shapes", _cfg(steps=3, log_every=2), TINY,
+               on_step=seen.append, splits=tiny_splits)
+    assert seen[0].step == 1 and seen[0].loss is None and seen[0].recon is None
+    assert seen[1].loss is not None and np.isfinite(seen[1].loss)
 
 
 def test_ctrl_c_saves_a_checkpoint_that_resumes_exactly(tmp_path, tiny_splits) -> None:
@@ -335,6 +385,31 @@ def test_cli_usage_errors(runner, tmp_path) -> None:
     assert "batch-size" in line
 
 
+def test_cli_help_names_fields_and_shows_dataclass_defaults(runner) -> None:
+    result = runner.invoke(app, ["pretrain", "--help"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    text = " ".join(result.stdout.split())
+    for flag in ("--run-dir", "--resume", "--grad-value-clip", "--enc-rnn-size",
+                 "--learning-rate", "--doodles-train"):
+        assert flag in text, flag
+    assert "--grad-clip " not in text and "--enc-size" not in text
+    default = PC.PretrainConfig().grad_value_clip
+    assert f"element to ± this value. [default: {default}]" in text
+    assert f"Passes over the training set. [default: {PC.PretrainConfig().epochs}]" in text
+    assert f"[default: {SketchRNNConfig().enc_rnn_size}]" in text
+
+
+def test_cli_old_checkpoint_is_one_line(runner, tmp_path, tiny_splits) -> None:
+    run = tmp_path / "old"
+    P.pretrain(run, "shapes", _cfg(steps=2), TINY, splits=tiny_splits)
+    (run / P.CHECKPOINT_FILE).unlink()
+    (run / P.OLD_CHECKPOINT_FILE).write_bytes(b"\x80\x04not read")
+    line = _one_line_error(runner.invoke(app, ["pretrain", "--resume", str(run)]))
+    assert P.OLD_CHECKPOINT_FILE in line and "old format version" in line
+    line = _one_line_error(runner.invoke(app, ["pretrain", "--data", "shapes", "-o", str(run)]))
+    assert "already holds a run" in line
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
 def test_cli_cuda_without_a_gpu(runner, tmp_path) -> None:
     line = _one_line_error(
@@ -375,6 +450,8 @@ def test_cli_trains_on_shapes_and_resumes(runner, tmp_path) -> None:
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.stderr
     assert "step 3/3" in result.stdout and "NLL" in result.stdout
+    assert "nan" not in result.stderr
+    assert "generating 40 training doodles" in result.stderr
     model = SketchRNN.load(out)
     assert model.config.dec_rnn_size == 16
     again = runner.invoke(app, args)

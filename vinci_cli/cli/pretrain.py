@@ -57,11 +57,15 @@ class _PretrainCommand(TyperCommand):
         defaults = {f.name: f.default for cls in (SketchRNNConfig, PretrainConfig)
                     for f in fields(cls)}
         for param in self.params:
-            name = param.name or ""
-            if name in defaults and "[default" not in (getattr(param, "help", None) or ""):
-                value = defaults[name]
-                shown = "none" if value is None else value
-                param.help = f"{param.help} [default: {shown}]"  # type: ignore[attr-defined]
+            value = defaults.get(param.name or "")
+            help_text = getattr(param, "help", None) or ""
+            # None (e.g. --steps: epochs decide) and on/off switches have no value to show.
+            if value is None or isinstance(value, bool) or "default:" in help_text:
+                continue
+            shown = f"[default: {value}]"
+            if self.rich_markup_mode is not None:  # rich would read the brackets as markup
+                shown = "\\" + shown
+            param.help = f"{help_text} {shown}"  # type: ignore[attr-defined]
         super().format_help(ctx, formatter)
 
 
