@@ -19,6 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import platformdirs
+
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, VinciError
 from vinci_cli.model.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json, write_gen_json
@@ -57,8 +59,6 @@ def home() -> Path:
     env = os.environ.get(HOME_ENV)
     if env:
         return Path(env).expanduser()
-    import platformdirs
-
     return Path(platformdirs.user_data_dir("vinci"))
 
 
