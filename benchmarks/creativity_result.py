@@ -115,7 +115,9 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     from vinci_cli.creativity import bank as classify
-    from vinci_cli.creativity import torrance
+    from vinci_cli.creativity import measures, subjects
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity.items import select_items
     from vinci_cli.model import store
     from vinci_cli.rl import trainer
 
@@ -157,20 +159,20 @@ def main() -> None:
         print(f"trained in {time.perf_counter() - t0:.0f} s: {summary.to_json()}", flush=True)
     t_train = time.perf_counter() - t0
 
-    subjects = [torrance.agent_subject(str(run_dir))] + [
-        torrance.parse_model_subject(f"{args.model}@{t}") for t in (0.25, 0.5, 1.0)
-    ] + [torrance.parse_model_subject(a) for a in args.also]
-    run = torrance.RunConfig(responses=args.responses, seed=args.seed, max_len=args.max_len)
-    responders = [torrance.Responder(s, run.max_len) for s in subjects]
+    subjects = [subjects.agent_subject(str(run_dir))] + [
+        subjects.parse_model_subject(f"{args.model}@{t}") for t in (0.25, 0.5, 1.0)
+    ] + [subjects.parse_model_subject(a) for a in args.also]
+    run = battery_run.RunConfig(responses=args.responses, seed=args.seed, max_len=args.max_len)
+    responders = [subjects.Responder(s, run.max_len) for s in subjects]
     bank = classify.ClassBank.load(
         args.bank, classify.BankConfig(**({} if args.max_nll is None else
                                           {"max_nll": args.max_nll}))
     )
     ref = (args.reference, store.load_model(args.reference))
-    items = torrance.select_items(args.item, run.form)
+    items = select_items(args.item, run.form)
     t1 = time.perf_counter()
-    scoring = torrance.ScoringConfig(originality_pool=args.originality_pool)
-    doc = torrance.run_battery(responders, items, bank, ref, str(out / f"report{args.tag}"), run,
+    scoring = measures.ScoringConfig(originality_pool=args.originality_pool)
+    doc = battery_run.run_battery(responders, items, bank, ref, str(out / f"report{args.tag}"), run,
                                scoring, on_step=lambda d: print(d, flush=True))
     t_test = time.perf_counter() - t1
     md = table(doc)

@@ -160,7 +160,7 @@ def test_conditional_nll_ignores_the_seed_rows(models) -> None:
 @pytest.mark.shared
 def test_incremental_scorer_matches_the_batch_pass_and_resets(models, samples) -> None:
     ms = list(models.values())
-    inc = C.IncrementalScorer(ms)
+    inc = C.PrefixScorer(ms)
     s = samples["dog"][2]
     for k in range(1, len(s) + 1):
         got = inc.nll(s[:k])

@@ -172,9 +172,9 @@ def test_novelty_is_gated_and_creative_ranks_the_hand_picked_drawings(drawings) 
 @pytest.mark.shared
 @needs_models
 def test_torrance_reward_scores_a_response_to_an_item(drawings) -> None:
-    from vinci_cli.creativity import torrance
+    from vinci_cli.creativity.items import find_item
 
-    egg = torrance.find_item("construction").seed
+    egg = find_item("construction").seed
     reward = _load("torrance", reference=REF, population=4, item="construction")
     assert reward(_sketch(egg, len(egg))) == CR.EMPTY
     resp = np.concatenate([egg, drawings["sheep"][len(drawings["circle"]):]])

@@ -50,7 +50,9 @@ def report(tmp_path_factory) -> Path:
     import torch
 
     from vinci_cli.creativity import bank as classify
-    from vinci_cli.creativity import torrance
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity import subjects
+    from vinci_cli.creativity.items import select_items
     from vinci_cli.model import store
 
     torch.set_num_threads(1)
@@ -58,17 +60,17 @@ def report(tmp_path_factory) -> Path:
         ",".join(str(SHARED_MODELS / f"{c}.gen.json") for c in ("sheep", "bird", "rabbit"))
     )
     subjects = [
-        torrance.parse_model_subject(f"{SHARED_MODELS / 'sheep.gen.json'}@0.3"),
-        torrance.parse_model_subject(str(SHARED_MODELS / "rabbit.gen.json")),
+        subjects.parse_model_subject(f"{SHARED_MODELS / 'sheep.gen.json'}@0.3"),
+        subjects.parse_model_subject(str(SHARED_MODELS / "rabbit.gen.json")),
     ]
-    items = torrance.select_items(
+    items = select_items(
         ["construction", "completion-corner", "repeated-circles"], "B"
     )
     out = tmp_path_factory.mktemp("report")
-    responders = [torrance.Responder(s, max_len=50) for s in subjects]
+    responders = [subjects.Responder(s, max_len=50) for s in subjects]
 
-    class Broken(torrance.Responder):
-        def __init__(self, base: torrance.Responder) -> None:
+    class Broken(subjects.Responder):
+        def __init__(self, base: subjects.Responder) -> None:
             self.__dict__.update(base.__dict__)
             self.subject = base.subject._replace(name="broken")
 
@@ -77,8 +79,8 @@ def report(tmp_path_factory) -> Path:
 
     responders.append(Broken(responders[1]))
     ref = ("sheep", store.load_model(str(SHARED_MODELS / "sheep.gen.json")))
-    torrance.run_battery(responders, items, bank, ref, str(out),
-                         torrance.RunConfig(responses=2, max_len=50))
+    battery_run.run_battery(responders, items, bank, ref, str(out),
+                         battery_run.RunConfig(responses=2, max_len=50))
     return out
 
 
@@ -155,26 +157,28 @@ def test_a_hand_built_report_renders_without_models(tmp_path: Path, driver) -> N
     from selenium.webdriver.common.by import By
 
     from vinci_cli import fileio
-    from vinci_cli.creativity import torrance
+    from vinci_cli.creativity import measures
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity.items import find_item
     from vinci_cli.creativity.report import render_html
     from vinci_cli.sketch.strokes import concat, polylines_to_stroke3
 
-    items = [torrance.find_item("construction"), torrance.find_item("completion-corner")]
+    items = [find_item("construction"), find_item("completion-corner")]
     scored = []
     for i, item in enumerate(items):
         for k, label in enumerate(("cat", "dog")):
             tail = polylines_to_stroke3([[(0, 0), (30 + 10 * k, 20)], [(5, 5), (-20, 40)]])
             s3 = concat(item.seed, tail)
-            closure = (torrance.premature_closure(s3, len(item.seed), item.gap,
-                                                  torrance.ScoringConfig())
+            closure = (measures.premature_closure(s3, len(item.seed), item.gap,
+                                                  measures.ScoringConfig())
                        if item.gap else None)
-            scored.append(torrance.Scored(
+            scored.append(battery_run.Scored(
                 "subject-a" if k == 0 else "subject-b", item.name, i, s3, len(item.seed),
                 label, 0.5, np.array([0.75, 0.25]) if label == "cat" else np.array([0.2, 0.8]),
-                True, torrance.Validity(60.0, True, True), k == 0 or i == 1, 2 + len(item.seed),
-                torrance.Elaboration(1, 20.0, 2), closure, 4.0))
-    pop = torrance.population_scores(scored, ["subject-a", "subject-b"], items, ["cat", "dog"],
-                                     torrance.ScoringConfig())
+                True, measures.Validity(60.0, True, True), k == 0 or i == 1, 2 + len(item.seed),
+                measures.Elaboration(1, 20.0, 2), closure, 4.0))
+    pop = battery_run.population_scores(scored, ["subject-a", "subject-b"], items, ["cat", "dog"],
+                                     measures.ScoringConfig())
     doc = {
         "form": "B", "seed": 0, "responses_per_item": 1, "vinci_version": "test",
         "bank": {"classes": ["cat", "dog"], "beta": 4.0, "min_margin": 0.2},

@@ -7,16 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from vinci_cli.creativity import torrance as T
+from vinci_cli.creativity import measures, subjects
+from vinci_cli.creativity import run as battery_run
+from vinci_cli.creativity.items import COMPLETION_SHAPES, battery, figure_gap, find_item
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.strokes import concat, ink_length, polylines_to_stroke3
 
-CFG = T.ScoringConfig()
+CFG = measures.ScoringConfig()
 
 
 def _open_circle() -> tuple[np.ndarray, tuple]:
     """A 'C': a circle of radius 50 with a gap between two ends 50 px apart."""
-    item = T.find_item("completion-open-circle")
+    item = find_item("completion-open-circle")
     return item.seed, item.gap
 
 
@@ -34,31 +36,31 @@ def _respond(seed: np.ndarray, *lines: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def test_battery_has_the_three_activities_and_both_forms() -> None:
-    b = T.battery("B")
-    a = T.battery("A")
+    b = battery("B")
+    a = battery("A")
     assert [i.activity for i in b].count("construction") == 1
-    assert [i.activity for i in b].count("completion") == len(T.COMPLETION_SHAPES)
+    assert [i.activity for i in b].count("completion") == len(COMPLETION_SHAPES)
     assert b[-1].name == "repeated-circles" and b[-1].shape == "circle"
     assert a[-1].name == "repeated-parallel-lines" and a[-1].shape == "parallel-lines"
     assert len({i.name for i in b}) == len(b)
     assert all(i.gap is not None for i in b if i.activity == "completion")
     assert all(i.gap is None for i in b if i.activity != "completion")
     # Same figures every time.
-    assert all(np.array_equal(x.seed, y.seed) for x, y in zip(b, T.battery("B"), strict=True))
+    assert all(np.array_equal(x.seed, y.seed) for x, y in zip(b, battery("B"), strict=True))
 
 
 def test_bad_form_and_item() -> None:
     with pytest.raises(InputError, match="--form"):
-        T.battery("C")
+        battery("C")
     with pytest.raises(InputError, match="unknown Torrance item 'nope'; items:"):
-        T.find_item("nope")
+        find_item("nope")
 
 
 def test_gap_of_multi_stroke_figure_is_the_nearest_pair_of_ends() -> None:
     corner = polylines_to_stroke3([[(0, 0), (0, 90)], [(10, 100), (100, 100)]])
-    assert T.figure_gap(corner) == ((0.0, 90.0), (10.0, 100.0))
+    assert figure_gap(corner) == ((0.0, 90.0), (10.0, 100.0))
     single = polylines_to_stroke3([[(0, 0), (5, 5), (9, 0)]])
-    assert T.figure_gap(single) == ((0.0, 0.0), (9.0, 0.0))
+    assert figure_gap(single) == ((0.0, 0.0), (9.0, 0.0))
 
 
 # ----------------------------------------------------------------------------- closure
@@ -67,7 +69,7 @@ def test_gap_of_multi_stroke_figure_is_the_nearest_pair_of_ends() -> None:
 def test_straight_early_closure_is_premature() -> None:
     seed, gap = _open_circle()
     resp, n = _respond(seed, [gap[1], gap[0]])  # one straight line across the gap
-    c = T.premature_closure(resp, n, gap, CFG)
+    c = measures.premature_closure(resp, n, gap, CFG)
     assert (c.score, c.reason, c.stroke) == (0, "straight-early", 0)
     assert c.ratio == pytest.approx(1.0, abs=1e-3)
 
@@ -80,11 +82,11 @@ def test_wiggly_late_closure_scores_one() -> None:
     wiggle = q + t * (p - q) + 8 * np.sin(6 * np.pi * t) * normal
     ear = [(-10, -80), (0, -95), (10, -80)]  # an unrelated first stroke
     resp, n = _respond(seed, ear, wiggle)
-    c = T.premature_closure(resp, n, gap, CFG)
+    c = measures.premature_closure(resp, n, gap, CFG)
     assert (c.score, c.reason, c.stroke) == (1, "late", 1)
     # The same wiggle as the first stroke: early but not straight.
     resp2, n2 = _respond(seed, wiggle)
-    c2 = T.premature_closure(resp2, n2, gap, CFG)
+    c2 = measures.premature_closure(resp2, n2, gap, CFG)
     assert (c2.score, c2.reason) == (1, "irregular")
     assert c2.ratio > CFG.straightness
 
@@ -92,9 +94,9 @@ def test_wiggly_late_closure_scores_one() -> None:
 def test_open_figure_scores_two() -> None:
     seed, gap = _open_circle()
     resp, n = _respond(seed, [(-20, 0), (20, 0)], [(0, -20), (0, 20)])  # a cross inside
-    assert T.premature_closure(resp, n, gap, CFG) == T.Closure(2, "open", None, None)
+    assert measures.premature_closure(resp, n, gap, CFG) == measures.Closure(2, "open", None, None)
     # No new ink at all is open too.
-    assert T.premature_closure(seed, len(seed), gap, CFG).score == 2
+    assert measures.premature_closure(seed, len(seed), gap, CFG).score == 2
 
 
 def test_closure_absorbed_into_a_larger_form_scores_two() -> None:
@@ -102,7 +104,7 @@ def test_closure_absorbed_into_a_larger_form_scores_two() -> None:
     p, q = gap
     big = [q, p, (80, -80), (120, 0), (80, 80), (0, 120)]  # closes, then draws on and on
     resp, n = _respond(seed, big)
-    c = T.premature_closure(resp, n, gap, CFG)
+    c = measures.premature_closure(resp, n, gap, CFG)
     assert (c.score, c.reason) == (2, "absorbed")
 
 
@@ -111,7 +113,7 @@ def test_closure_by_two_touching_strokes_is_multi_stroke() -> None:
     p, q = np.asarray(gap[0]), np.asarray(gap[1])
     mid = (p + q) / 2 + np.array([0.0, -30.0])  # a tent over the gap in two strokes
     resp, n = _respond(seed, [q, mid], [mid, p])
-    c = T.premature_closure(resp, n, gap, CFG)
+    c = measures.premature_closure(resp, n, gap, CFG)
     assert (c.score, c.reason) == (1, "multi-stroke")
 
 
@@ -119,17 +121,17 @@ def test_closure_by_two_touching_strokes_is_multi_stroke() -> None:
 
 
 def test_builds_on_seed() -> None:
-    seed = T.find_item("construction").seed
+    seed = find_item("construction").seed
     inside, n = _respond(seed, [(-20, -10), (20, -10)], [(-20, 10), (20, 10)])
-    v = T.builds_on_seed(inside, n, CFG)
+    v = measures.builds_on_seed(inside, n, CFG)
     assert v.ok and v.new_ink == pytest.approx(80.0, rel=1e-4)
     far, n2 = _respond(seed, [(500, 500), (560, 500)])
-    v2 = T.builds_on_seed(far, n2, CFG)
+    v2 = measures.builds_on_seed(far, n2, CFG)
     assert v2.enough_ink and not v2.touches and not v2.ok
     tiny, n3 = _respond(seed, [(0, 0), (3, 0)])
-    v3 = T.builds_on_seed(tiny, n3, CFG)
+    v3 = measures.builds_on_seed(tiny, n3, CFG)
     assert v3.touches and not v3.enough_ink
-    v4 = T.builds_on_seed(seed, len(seed), CFG)
+    v4 = measures.builds_on_seed(seed, len(seed), CFG)
     assert v4.new_ink == 0 and not v4.ok
 
 
@@ -137,57 +139,57 @@ def test_builds_on_seed() -> None:
 
 
 def test_originality_points_follow_the_thresholds() -> None:
-    assert T.originality_points(0.30, CFG) == 0
-    assert T.originality_points(0.05, CFG) == 0
-    assert T.originality_points(0.049, CFG) == 1
-    assert T.originality_points(0.02, CFG) == 1
-    assert T.originality_points(0.019, CFG) == 2
-    loose = T.ScoringConfig(frequent=0.2, rare=0.1)
-    assert T.originality_points(0.15, loose) == 1
+    assert measures.originality_points(0.30, CFG) == 0
+    assert measures.originality_points(0.05, CFG) == 0
+    assert measures.originality_points(0.049, CFG) == 1
+    assert measures.originality_points(0.02, CFG) == 1
+    assert measures.originality_points(0.019, CFG) == 2
+    loose = measures.ScoringConfig(frequent=0.2, rare=0.1)
+    assert measures.originality_points(0.15, loose) == 1
     with pytest.raises(InputError):
-        T.ScoringConfig(frequent=0.01, rare=0.02)
+        measures.ScoringConfig(frequent=0.01, rare=0.02)
     with pytest.raises(InputError, match="originality-pool"):
-        T.ScoringConfig(originality_pool="world")
+        measures.ScoringConfig(originality_pool="world")
 
 
 def test_shares_flexibility_and_semantic_diversity() -> None:
     labels = ["cat"] * 6 + ["dog"] * 3 + ["owl"]
-    assert T.class_shares(labels) == {"cat": 0.6, "dog": 0.3, "owl": 0.1}
-    assert T.flexibility(labels) == 3
-    assert T.semantic_diversity(np.tile([1.0, 0.0, 0.0], (4, 1))) == pytest.approx(0.0)
-    assert T.semantic_diversity(np.eye(4)) == pytest.approx(math.log(4))
-    assert T.semantic_diversity(np.zeros((0, 3))) == 0.0
+    assert measures.class_shares(labels) == {"cat": 0.6, "dog": 0.3, "owl": 0.1}
+    assert measures.flexibility(labels) == 3
+    assert measures.semantic_diversity(np.tile([1.0, 0.0, 0.0], (4, 1))) == pytest.approx(0.0)
+    assert measures.semantic_diversity(np.eye(4)) == pytest.approx(math.log(4))
+    assert measures.semantic_diversity(np.zeros((0, 3))) == 0.0
 
 
 def test_elaboration_counts_what_follows_the_first_recognisable_prefix() -> None:
-    seed = T.find_item("construction").seed
+    seed = find_item("construction").seed
     resp, n = _respond(seed, [(-20, 0), (20, 0)], [(0, -20), (0, 20)], [(-5, -5), (5, 5)])
-    ends = T.stroke_ends(resp, n)
+    ends = measures.stroke_ends(resp, n)
     assert len(ends) == 3 and ends[-1] == len(resp)
-    e = T.elaboration(resp, ends[0])  # recognisable after the first new stroke
+    e = measures.elaboration(resp, ends[0])  # recognisable after the first new stroke
     assert e.strokes == 2
     assert e.ink == pytest.approx(40.0 + math.hypot(10, 10), rel=1e-4)
-    assert T.elaboration(resp, ends[-1]) == T.Elaboration(0, 0.0, len(resp))
-    assert T.elaboration(resp, None) == T.Elaboration(0, 0.0, None)
-    assert T.added_ink(resp, n) == pytest.approx(ink_length(resp) - ink_length(seed))
+    assert measures.elaboration(resp, ends[-1]) == measures.Elaboration(0, 0.0, len(resp))
+    assert measures.elaboration(resp, None) == measures.Elaboration(0, 0.0, None)
+    assert measures.added_ink(resp, n) == pytest.approx(ink_length(resp) - ink_length(seed))
 
 
 def test_composite_is_mean_z_against_the_population() -> None:
     rows = [
-        T.response_measures(True, True, 2, 3.0, 4, None),
-        T.response_measures(True, False, 0, 1.0, 0, None),
-        T.response_measures(False, False, 0, None, 0, None),
+        measures.response_measures(True, True, 2, 3.0, 4, None),
+        measures.response_measures(True, False, 0, 1.0, 0, None),
+        measures.response_measures(False, False, 0, None, 0, None),
     ]
     assert rows[2]["surprise"] is None and rows[2]["originality"] == 0.0
-    filled = T.fill_surprise(rows)
+    filled = measures.fill_surprise(rows)
     assert filled[2]["surprise"] == 1.0
-    ref = T.norms(filled)
+    ref = measures.norms(filled)
     assert ref.mean["fluency"] == pytest.approx(2 / 3)
-    best = T.composite(filled[:1], ref)
-    worst = T.composite(filled[2:], ref)
+    best = measures.composite(filled[:1], ref)
+    worst = measures.composite(filled[2:], ref)
     assert best > 0 > worst
-    assert T.composite(filled, ref) == pytest.approx(0.0, abs=1e-12)
-    assert T.zscore(5.0, "closure", ref) is None  # no closure measure on this item
+    assert measures.composite(filled, ref) == pytest.approx(0.0, abs=1e-12)
+    assert measures.zscore(5.0, "closure", ref) is None  # no closure measure on this item
 
 
 # ----------------------------------------------------------------------------- runs (shared)
@@ -262,14 +264,14 @@ def test_cli_run_writes_scores_pictures_and_report(runner, tmp_path) -> None:
 def test_partly_failed_run_still_writes_the_report(runner, tmp_path, monkeypatch) -> None:
     import json
 
-    real = T.Responder.respond
+    real = subjects.Responder.respond
 
     def flaky(self, item, n, seed):
         if self.subject.name.startswith("bird") and item.name == "construction":
             raise RuntimeError("the pen broke")
         return real(self, item, n, seed)
 
-    monkeypatch.setattr(T.Responder, "respond", flaky)
+    monkeypatch.setattr(subjects.Responder, "respond", flaky)
     out = tmp_path / "rep"
     res = _cli(runner, *_run_args(out))
     assert res.exit_code == 1
@@ -343,7 +345,7 @@ def test_agent_subject_takes_the_test(runner, tmp_path, agent_run) -> None:
     assert doc["subjects"][0]["name"] == "agent:run" and doc["subjects"][0]["kind"] == "agent"
     rs = doc["responses"]
     assert len(rs) == 2 and all(r["closure"] is not None for r in rs)
-    seed = T.find_item("completion-corner").seed
+    seed = find_item("completion-corner").seed
     for r in rs:
         assert np.allclose(np.asarray(r["strokes"])[: len(seed)], seed, atol=1e-3)
         assert len(r["strokes"]) > len(seed)  # the agent drew something
@@ -369,21 +371,22 @@ def test_agent_with_a_different_observation_size_is_refused(runner, tmp_path,
     assert len(res.stderr.strip().splitlines()) == 1
 
 
-def _scored(subject: str, item: str, index: int, label: str, valid: bool = True) -> T.Scored:
+def _scored(subject: str, item: str, index: int, label: str,
+            valid: bool = True) -> battery_run.Scored:
     probs = np.array([0.9, 0.1]) if label == "cat" else np.array([0.1, 0.9])
-    return T.Scored(subject, item, index, np.zeros((3, 3), np.float32), 1, label, 0.8, probs,
-                    True, T.Validity(50.0, True, True), valid, 2, T.Elaboration(1, 10.0, 2),
-                    None, 5.0 if valid else None)
+    return battery_run.Scored(subject, item, index, np.zeros((3, 3), np.float32), 1, label, 0.8,
+                              probs, True, measures.Validity(50.0, True, True), valid, 2,
+                              measures.Elaboration(1, 10.0, 2), None, 5.0 if valid else None)
 
 
 def test_population_scores_per_item_or_pooled_over_the_run() -> None:
-    items = [T.find_item("construction"), T.find_item("repeated-circles")]
+    items = [find_item("construction"), find_item("repeated-circles")]
     scored = [_scored("a", "construction", i, "cat") for i in range(20)]
     scored.append(_scored("b", "repeated-circles", 0, "dog"))
     scored.append(_scored("b", "repeated-circles", 1, "dog", valid=False))
-    per_item = T.population_scores(scored, ["a", "b"], items, ["cat", "dog"], CFG)
-    pooled = T.population_scores(scored, ["a", "b"], items, ["cat", "dog"],
-                                 T.ScoringConfig(originality_pool="run"))
+    per_item = battery_run.population_scores(scored, ["a", "b"], items, ["cat", "dog"], CFG)
+    pooled = battery_run.population_scores(scored, ["a", "b"], items, ["cat", "dog"],
+                                 measures.ScoringConfig(originality_pool="run"))
     dog = next(r for r in per_item["responses"] if r["label"] == "dog" and r["valid"])
     assert dog["class_share"] == 1.0 and dog["originality"] == 0
     dog = next(r for r in pooled["responses"] if r["label"] == "dog" and r["valid"])
@@ -393,4 +396,4 @@ def test_population_scores_per_item_or_pooled_over_the_run() -> None:
     assert b["validity"] == 0.5 and b["surprise"] == 5.0
     a = per_item["subjects"]["a"]
     assert a["flexibility"] == 1 and a["items"]["construction"]["fluency"] == 20
-    assert a["sds"] == pytest.approx(T.semantic_diversity(np.tile([0.9, 0.1], (20, 1))))
+    assert a["sds"] == pytest.approx(measures.semantic_diversity(np.tile([0.9, 0.1], (20, 1))))

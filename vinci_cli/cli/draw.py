@@ -9,17 +9,18 @@ trained agent (``--agent RUN_DIR``). Without any model the seed is drawn alone, 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from vinci_cli.cli.common import console, err_console
+from vinci_cli.cli.common import console, err_console, is_tty, step_progress
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.formats import SketchRecord, read_seed_file
-from vinci_cli.sketch.render import check_output_path, make_style, write_sketches
-from vinci_cli.sketch.shapes import seed_shape
+from vinci_cli.sketch.render import RenderStyle, check_output_path, make_style, write_sketches
+from vinci_cli.sketch.shapes import DEFAULT_SIZE, seed_shape, seed_shape_names
 
 
 def read_seed(shape: str | None, seed_file: Path | None, size: float | None,
@@ -50,8 +51,11 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
              temperature: float | None = None, seed_value: int | None = None,
              max_len: int | None = None) -> list[SketchRecord]:
     """``n`` continuations of ``seed``: by ``models`` (round robin), an ``agent``, the embedded
-    default model, or — without any model — the seed alone (a note says so on stderr)."""
-    from vinci_cli.creativity import torrance
+    default model, or — without any model — the seed alone (a note says so on stderr).
+
+    A progress bar on a terminal's stderr; otherwise one summary line there when done."""
+    # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
+    from vinci_cli.creativity import subjects as subj
     from vinci_cli.model import store
     from vinci_cli.seeding import make_rng
 
@@ -75,27 +79,41 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     if agent is not None:
         if not agent.is_dir():
             raise InputError(f"--agent {agent}: no such run directory")
-        subjects = [torrance.agent_subject(str(agent))]
+        subjects = [subj.agent_subject(str(agent))]
     else:
         t = {} if temperature is None else {"temperature": temperature}
-        subjects = [torrance.parse_model_subject(m, **t) for m in models]
-    responders = [torrance.Responder(s, max_len) for s in subjects]
-    # Response i comes from responder i mod k; each responder draws its share in one batch.
-    share = [list(range(j, n, len(responders))) for j in range(len(responders))]
+        subjects = [subj.parse_model_subject(m, **t) for m in models]
+    # Response i comes from subject i mod k; each draws its share in one batch.
+    share = [list(range(j, n, len(subjects))) for j in range(len(subjects))]
     out: list[SketchRecord | None] = [None] * n
-    for j, (resp, idx) in enumerate(zip(responders, share, strict=True)):
-        if not idx:
-            continue
-        drawn = resp.draw(seed.strokes, len(idx), base + 7919 * j)
-        sub = resp.subject
-        meta: dict[str, Any] = {**seed.meta, "seed": seed_value}
-        if sub.kind == "agent":
-            meta["agent"] = sub.spec
-        else:
-            meta.update(model=torrance.subject_label(sub.spec), model_spec=sub.spec,
-                        temperature=sub.temperature)
-        for i, d in zip(idx, drawn, strict=True):
-            out[i] = SketchRecord(d, len(seed.strokes), meta)
+    started = time.perf_counter()
+    with step_progress("[bold]draw[/]", "{task.description}") as progress:
+        # One step per subject to load and one per subject to draw its share.
+        task = progress.add_task("loading", total=2 * len(subjects))
+        responders = []
+        for s in subjects:
+            progress.update(task, description=f"loading {s.name}")
+            responders.append(subj.Responder(s, max_len))
+            progress.advance(task)
+        for j, (resp, idx) in enumerate(zip(responders, share, strict=True)):
+            progress.update(task, description=f"drawing {len(idx)} with {resp.subject.name}")
+            if idx:
+                drawn = resp.draw(seed.strokes, len(idx), base + 7919 * j)
+                sub = resp.subject
+                meta: dict[str, Any] = {**seed.meta, "seed": seed_value}
+                if sub.kind == "agent":
+                    meta["agent"] = sub.spec
+                else:
+                    meta.update(model=subj.subject_label(sub.spec), model_spec=sub.spec,
+                                temperature=sub.temperature)
+                for i, d in zip(idx, drawn, strict=True):
+                    out[i] = SketchRecord(d, len(seed.strokes), meta)
+            progress.advance(task)
+        progress.update(task, description="done")
+    if not is_tty():
+        names = ", ".join(s.name for s in subjects)
+        err_console.print(f"draw: {n} sketch(es) by {names} in "
+                          f"{time.perf_counter() - started:.1f} s", markup=False)
     assert all(r is not None for r in out)
     return out  # type: ignore[return-value]
 
@@ -114,12 +132,15 @@ def register(app: typer.Typer) -> None:
         output: Annotated[
             Path,
             typer.Option("--output", "-o",
-                         help="Output file; its suffix picks the format: .svg, .png, .gif, .json."),
+                         help="Output file; its suffix picks the format: .svg, .png, .gif, .json.",
+                         show_default=False),
         ],
         seed_shape_name: Annotated[
             str | None,
             typer.Option("--seed-shape", metavar="NAME",
-                         help="Start from a built-in seed shape (see docs/formats.md)."),
+                         help="Start from a built-in seed shape: "
+                         f"{', '.join(seed_shape_names())} (docs/formats.md). Give it or "
+                         "--seed-file."),
         ] = None,
         seed_file: Annotated[
             Path | None,
@@ -133,44 +154,56 @@ def register(app: typer.Typer) -> None:
             list[str] | None,
             typer.Option("--model", "-m", metavar="NAME|PATH",
                          help="Sketch-RNN to continue the seed: store name, 'default', model "
-                         "dir or .gen.json (repeatable: one response each, round robin)."),
+                         "dir or .gen.json (repeatable: one response each, round robin).",
+                         show_default="the embedded 'default' model"),
         ] = None,
         agent: Annotated[
             Path | None,
             typer.Option("--agent", metavar="RUN_DIR", help="Roll out a trained agent instead."),
         ] = None,
         temperature: Annotated[
-            float | None, typer.Option("--temperature", "-t", help="Sampling temperature.")
+            float | None, typer.Option("--temperature", "-t", help="Sampling temperature.",
+                                       show_default="0.5")
         ] = None,
         seed_value: Annotated[
-            int | None, typer.Option("--seed", help="Seed of the random draws (repeats a run).")
+            int | None, typer.Option("--seed", help="Seed of the random draws (repeats a run).",
+                                     show_default="fresh entropy each run")
         ] = None,
         max_len: Annotated[
-            int | None, typer.Option("--max-len", help="Most new rows per drawing.")
+            int | None, typer.Option("--max-len", help="Most new rows per drawing.",
+                                     show_default="the model's max_seq_len")
         ] = None,
         size: Annotated[
-            float | None, typer.Option("--size", help="Seed-shape size in pixels across.")
+            float | None, typer.Option("--size", help="Seed-shape size in pixels across.",
+                                       show_default=f"{DEFAULT_SIZE:g}")
         ] = None,
         points: Annotated[
-            int | None, typer.Option("--points", help="Sample points of the seed shape.")
+            int | None, typer.Option("--points", help="Sample points of the seed shape.",
+                                     show_default="the shape's own")
         ] = None,
         png_size: Annotated[
-            int | None, typer.Option("--png-size", help="Side of a picture (or grid cell) in px.")
+            int | None, typer.Option("--png-size", help="Side of a picture (or grid cell) in px.",
+                                     show_default=str(RenderStyle.size))
         ] = None,
         line_width: Annotated[
-            float | None, typer.Option("--line-width", help="Line width in output pixels.")
+            float | None, typer.Option("--line-width", help="Line width in output pixels.",
+                                       show_default=str(RenderStyle.line_width))
         ] = None,
         border: Annotated[
-            int | None, typer.Option("--border", help="Blank margin around a drawing, in px.")
+            int | None, typer.Option("--border", help="Blank margin around a drawing, in px.",
+                                     show_default=str(RenderStyle.border))
         ] = None,
         columns: Annotated[
-            int | None, typer.Option("--columns", help="Grid columns (default: a square grid).")
+            int | None, typer.Option("--columns", help="Grid columns.",
+                                     show_default="a square grid")
         ] = None,
         color: Annotated[
-            str | None, typer.Option("--color", help="Line colour (a CSS colour name or #hex).")
+            str | None, typer.Option("--color", help="Line colour (a CSS colour name or #hex).",
+                                     show_default=RenderStyle.color)
         ] = None,
         seed_color: Annotated[
-            str | None, typer.Option("--seed-color", help="Colour of the seed's lines.")
+            str | None, typer.Option("--seed-color", help="Colour of the seed's lines.",
+                                     show_default=RenderStyle.seed_color)
         ] = None,
         plain: Annotated[
             bool, typer.Option("--plain", help="Black on white, the seed in black too.")

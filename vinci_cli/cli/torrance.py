@@ -2,33 +2,37 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from vinci_cli.cli.common import console, err_console, step_progress
+from vinci_cli.cli.common import console, err_console, is_tty, step_progress
+from vinci_cli.creativity.items import FORMS, battery, select_items
+from vinci_cli.creativity.measures import ScoringConfig, composite_reference
+
+# What --help shows for options whose default lives in a torch-backed module (bank, run,
+# subjects): importing those here would put torch on every `vinci` start. The defaults are
+# the engine's (None keeps them); tests/test_torrance.py checks these strings against it.
+SHOWN_DEFAULTS = {"responses": "4", "seed": "0", "form": "B", "temperature": "0.5",
+                  "beta": "4.0", "min_margin": "0.2"}
+ITEM_NAMES = ", ".join(dict.fromkeys(i.name for f in FORMS for i in battery(f)))
 
 
 def _list_items(form: str | None) -> None:
     from rich.table import Table
 
-    from vinci_cli.creativity import torrance
-
-    forms = [form.upper()] if form else list(torrance.FORMS)
-    seen = set()
+    forms = [form.upper()] if form else list(FORMS)
     table = Table(title="Torrance-style battery items", show_lines=False)
     for col in ("item", "activity", "forms"):
         table.add_column(col, no_wrap=True)
     table.add_column("what to do")
-    rows = {}
+    rows: dict = {}
     for f in forms:
-        for item in torrance.battery(f):
+        for item in battery(f):
             rows.setdefault(item.name, (item, []))[1].append(f)
     for name, (item, fs) in rows.items():
-        if name in seen:
-            continue
-        seen.add(name)
         table.add_row(name, item.activity, "/".join(fs), item.description)
     console.print(table)
 
@@ -39,12 +43,13 @@ def register(app: typer.Typer) -> None:
         output: Annotated[
             Path | None,
             typer.Option("--output", "-o", help="Report directory (index.html, scores.json, "
-                         "responses/)."),
+                         "responses/). Required unless --list.", show_default=False),
         ] = None,
         model: Annotated[
             list[str] | None,
             typer.Option("--model", "-m", help="A subject: model name or path, optionally "
-                         "NAME@T for its own temperature (repeatable)."),
+                         "NAME@T for its own temperature (repeatable; at least one --model "
+                         "or --agent is required)."),
         ] = None,
         agent: Annotated[
             list[Path] | None,
@@ -52,59 +57,71 @@ def register(app: typer.Typer) -> None:
                          "(repeatable)."),
         ] = None,
         responses: Annotated[
-            int | None, typer.Option("--responses", "-n", help="Responses per subject and item.")
+            int | None,
+            typer.Option("--responses", "-n", help="Responses per subject and item.",
+                         show_default=SHOWN_DEFAULTS["responses"]),
         ] = None,
-        seed: Annotated[int | None, typer.Option("--seed", help="Seed of the whole run.")] = None,
+        seed: Annotated[
+            int | None, typer.Option("--seed", help="Seed of the whole run.",
+                                     show_default=SHOWN_DEFAULTS["seed"])
+        ] = None,
         form: Annotated[
-            str | None, typer.Option("--form", help="A (parallel lines) or B (circles).")
+            str | None, typer.Option("--form", help="A (parallel lines) or B (circles).",
+                                     show_default=SHOWN_DEFAULTS["form"])
         ] = None,
         bank: Annotated[
             str | None,
             typer.Option("--bank", help="Class models: a folder of .gen.json files / model "
-                         "dirs, or NAME,NAME,… (default: every model in the store)."),
+                         "dirs, or NAME,NAME,….", show_default="every model in the store"),
         ] = None,
         reference: Annotated[
             str | None,
-            typer.Option("--reference", help="Generic model for the surprise term "
-                         "(default: the embedded default model; 'none' to skip)."),
+            typer.Option("--reference", help="Generic model for the surprise term ('none' "
+                         "to skip).", show_default="the embedded default model"),
         ] = None,
         temperature: Annotated[
             float | None,
             typer.Option("--temperature", "-t", help="Sampling temperature of model subjects "
-                         "without @T."),
+                         "without @T.", show_default=SHOWN_DEFAULTS["temperature"]),
         ] = None,
         item: Annotated[
             list[str] | None,
-            typer.Option("--item", help="Run only these items (repeatable; see --list)."),
+            typer.Option("--item", help=f"Run only these items (repeatable; see --list): "
+                         f"{ITEM_NAMES}.", show_default="every item of the form"),
         ] = None,
         beta: Annotated[
-            float | None, typer.Option("--beta", help="Class softmax inverse temperature β.")
+            float | None, typer.Option("--beta", help="Class softmax inverse temperature β.",
+                                       show_default=SHOWN_DEFAULTS["beta"])
         ] = None,
         min_margin: Annotated[
             float | None,
             typer.Option("--min-margin", help="Class probability margin to count as "
-                         "recognised."),
+                         "recognised.", show_default=SHOWN_DEFAULTS["min_margin"]),
         ] = None,
         max_nll: Annotated[
             float | None,
             typer.Option("--max-nll", help="Also require the best class NLL/step to be at "
-                         "most this to count as recognised."),
+                         "most this to count as recognised.", show_default="off"),
         ] = None,
         frequent: Annotated[
             float | None,
-            typer.Option("--frequent", help="Originality: class share scoring 0 points."),
+            typer.Option("--frequent", help="Originality: class share scoring 0 points.",
+                         show_default=str(ScoringConfig.frequent)),
         ] = None,
         rare: Annotated[
             float | None,
-            typer.Option("--rare", help="Originality: class share below which 2 points."),
+            typer.Option("--rare", help="Originality: class share below which 2 points.",
+                         show_default=str(ScoringConfig.rare)),
         ] = None,
         originality_pool: Annotated[
             str | None,
             typer.Option("--originality-pool", help="Count class shares per 'item' (TTCT) or "
-                         "over the whole 'run'."),
+                         "over the whole 'run'.",
+                         show_default=ScoringConfig.originality_pool),
         ] = None,
         max_len: Annotated[
-            int | None, typer.Option("--max-len", help="Most new rows per response.")
+            int | None, typer.Option("--max-len", help="Most new rows per response.",
+                                     show_default="each model's max_seq_len")
         ] = None,
         no_png: Annotated[
             bool, typer.Option("--no-png", help="Write SVGs of the responses only.")
@@ -113,14 +130,19 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--list", help="List the battery's items and exit.")
         ] = False,
     ) -> None:
-        """Run the Torrance-style battery on models and agents and write a scored report."""
+        """Run the Torrance-style battery on models and agents and write a scored report.
+
+        Composites are z-scores against the run's own subjects: compare subjects within a run.
+        """
+        # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
         from vinci_cli.creativity import bank as classify
-        from vinci_cli.creativity import torrance
+        from vinci_cli.creativity import run as battery_run
+        from vinci_cli.creativity import subjects as subj
         from vinci_cli.errors import InputError, VinciError
         from vinci_cli.model import store
 
         if list_:
-            if form is not None and form.upper() not in torrance.FORMS:
+            if form is not None and form.upper() not in FORMS:
                 raise InputError(f"--form {form!r}: use A (parallel lines) or B (circles)")
             _list_items(form)
             return
@@ -130,46 +152,55 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--output {output}: exists and is not a directory")
         if not model and not agent:
             raise InputError("give at least one subject: --model NAME or --agent RUN_DIR")
-        run = _dataclass(torrance.RunConfig, responses=responses, seed=seed, form=form,
+        run = _dataclass(battery_run.RunConfig, responses=responses, seed=seed, form=form,
                          max_len=max_len, png=False if no_png else None)
-        scoring = _dataclass(torrance.ScoringConfig, frequent=frequent, rare=rare,
+        scoring = _dataclass(ScoringConfig, frequent=frequent, rare=rare,
                              originality_pool=originality_pool)
         bank_cfg = _dataclass(classify.BankConfig, beta=beta, min_margin=min_margin,
                               max_nll=max_nll)
-        items = torrance.select_items(item, run.form)
+        items = select_items(item, run.form)
         t_default = {} if temperature is None else {"temperature": temperature}
-        subjects = [torrance.parse_model_subject(m, **t_default) for m in model or []]
+        subjects = [subj.parse_model_subject(m, **t_default) for m in model or []]
         for a in agent or []:
             if not a.is_dir():
                 raise InputError(f"--agent {a}: no such run directory")
-            subjects.append(torrance.agent_subject(str(a)))
-
-        responders = [torrance.Responder(s, run.max_len) for s in subjects]
-        the_bank = classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg)
-        ref = None
+            subjects.append(subj.agent_subject(str(a)))
         ref_spec = "default" if reference is None else reference
-        if ref_spec.lower() != "none":
-            if ref_spec == "default" and not store.default_available():
-                err_console.print(
-                    "note: no embedded default model in this install; surprise is not scored "
-                    "(pass --reference MODEL)", markup=False)
-            else:
-                ref = (ref_spec, store.load_model(ref_spec))
-        total = len(responders) * (1 + len(items)) + 2
+        use_ref = ref_spec.lower() != "none"
+        if use_ref and ref_spec == "default" and not store.default_available():
+            err_console.print(
+                "note: no embedded default model in this install; surprise is not scored "
+                "(pass --reference MODEL)", markup=False)
+            use_ref = False
+        # The bar covers the loads too (models, the class bank): they take a while.
+        total = 1 + battery_run.battery_steps(len(subjects), len(items), run.responses, use_ref)
+        started = time.perf_counter()
         with step_progress("[bold]torrance[/]", "{task.description}") as progress:
-            task = progress.add_task("loading", total=total)
+            task = progress.add_task("loading subjects", total=total)
 
             def step(desc: str) -> None:
                 progress.update(task, advance=1, description=desc)
 
-            doc = torrance.run_battery(responders, items, the_bank, ref, str(output), run,
-                                       scoring, on_step=step)
+            responders = [subj.Responder(s, run.max_len) for s in subjects]
+            progress.update(task, description="loading the class bank")
+            the_bank = classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg)
+            step("loaded the class bank")
+            ref = (ref_spec, store.load_model(ref_spec)) if use_ref else None
+            doc = battery_run.run_battery(responders, items, the_bank, ref, str(output), run,
+                                          scoring, on_step=step)
+            progress.update(task, completed=total, description="done")
+        if not is_tty() and not doc["failures"]:  # with failures, the error line says it
+            err_console.print(
+                f"torrance: {len(subjects)} subject(s) × {len(items)} item(s) × "
+                f"{run.responses} response(s) drawn and scored in "
+                f"{time.perf_counter() - started:.1f} s", markup=False)
         for s in doc["subjects"]:
             comp = s["composite"]
             console.print(
                 f"{s['name']}: fluency {s['fluency']}/{s['responses']}, flexibility "
                 f"{s['flexibility']}, originality {s['originality']:.0f}, composite "
                 f"{'–' if comp is None else f'{comp:+.3f}'}", markup=False)
+        console.print(composite_reference(len(doc["subjects"]), run.responses), markup=False)
         console.print(f"report: {output / 'index.html'}", markup=False)
         if doc["failures"]:
             f = doc["failures"][0]

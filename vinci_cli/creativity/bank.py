@@ -19,7 +19,7 @@ the *margin* is ``p_best − p_second`` in [0, 1].
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -29,9 +29,13 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from vinci_cli.errors import InputError, ModelNotFoundError
+from vinci_cli.model import store
+from vinci_cli.model.sketch_rnn import IncrementalScorer, ScoringBank
 from vinci_cli.sketch.strokes import as_stroke3, check_finite
 
 GEN_SUFFIX = ".gen.json"
+BATCH_SIZE = 32
+"""Sketches per stacked teacher-forced pass of :func:`step_nlls_many`."""
 
 
 @dataclass(frozen=True)
@@ -143,30 +147,27 @@ def target_margin(probs: ArrayLike, target: int) -> float:
 
 def stacked(models: Sequence[torch.nn.Module]) -> Any:
     """Sketch-RNN's stacked scoring bank (float32; models of one shape run as one bmm)."""
-    from vinci_cli.model.sketch_rnn import ScoringBank
-
     return ScoringBank(list(models), dtype=torch.float32)
 
 
 def _scorer(models: Any, batch: int) -> Any:
     """Sketch-RNN's incremental scorer over ``models`` (a list or a stacked bank)."""
-    from vinci_cli.model.sketch_rnn import IncrementalScorer as _Inc
-    from vinci_cli.model.sketch_rnn import ScoringBank
-
     bank = models if isinstance(models, ScoringBank) else stacked(models)
-    return _Inc(bank, batch=batch)
+    return IncrementalScorer(bank, batch=batch)
 
 
 def step_nlls_many(
-    models: Any, sketches: Sequence[ArrayLike], batch_size: int = 32
+    models: Any,
+    sketches: Sequence[ArrayLike],
+    batch_size: int = BATCH_SIZE,
+    on_batch: Callable[[], None] | None = None,
 ) -> list[list[StepNLL]]:
     """``[model][sketch]`` per-step NLLs of stroke-3 pixel ``sketches`` (teacher forced).
 
     One stacked decoder step per time step for all models and a batch of sketches;
     ``prefix_nll(result[m][i])`` is ``sketch_nll(models, sketches)[m, i]`` (float32 maths).
+    ``on_batch()`` is called after each batch (for a progress bar).
     """
-    from vinci_cli.model.sketch_rnn import ScoringBank
-
     models = models if isinstance(models, ScoringBank) else stacked(models)
     sk = [check_finite(as_stroke3(s)) for s in sketches]
     out: list[list[StepNLL | None]] = [[None] * len(sk) for _ in range(len(models))]
@@ -189,6 +190,8 @@ def step_nlls_many(
             n = lengths[b]
             for m in range(len(models)):
                 out[m][i] = StepNLL(row_nll[m, b, :n].copy(), end_nll[m, b, : n + 1].copy())
+        if on_batch is not None:
+            on_batch()
     return out  # type: ignore[return-value]
 
 
@@ -202,8 +205,6 @@ def step_nlls(model: torch.nn.Module, sketches: Sequence[ArrayLike]) -> list[Ste
 
 def load_one(spec: str | Path) -> tuple[str, torch.nn.Module]:
     """Load one model (store name, ``default``, directory or ``.gen.json``) and its name."""
-    from vinci_cli.model import store
-
     model = store.load_model(str(spec))
     model.eval()
     text = str(spec)
@@ -240,8 +241,6 @@ def bank_specs(spec: str | Path) -> list[str]:
 
 def default_bank_spec() -> str:
     """Every model in the store except the embedded default, as a ``--bank`` value."""
-    from vinci_cli.model import store
-
     names = [m.name for m in store.list_models() if m.name != store.DEFAULT_NAME]
     if len(names) < 2:
         raise InputError(
@@ -299,9 +298,11 @@ class ClassBank:
                 f"class {name!r} is not in the bank; classes: {', '.join(self.names)}"
             ) from None
 
-    def steps(self, sketches: Sequence[ArrayLike]) -> list[list[StepNLL]]:
+    def steps(
+        self, sketches: Sequence[ArrayLike], on_batch: Callable[[], None] | None = None
+    ) -> list[list[StepNLL]]:
         """``[model][sketch]`` per-step NLLs (one stacked pass for the whole bank)."""
-        return step_nlls_many(self.scoring, sketches)
+        return step_nlls_many(self.scoring, sketches, on_batch=on_batch)
 
     def nll(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float64]:
         """``(K, n_sketches)`` per-step NLL of each sketch under each class model."""
@@ -333,13 +334,14 @@ class ClassBank:
         return [self.verdict(table[:, k]) for k in ks]
 
 
-class IncrementalScorer:
+class PrefixScorer:
     """Per-step NLLs of a growing sketch under some models, one decoder step per new row.
 
     Keyed on the prefix: when the next call's sketch starts with the rows already read, only
-    the new rows are fed (Sketch-RNN's stacked incremental scorer); any other sketch
-    restarts from the start token. ``reset()`` drops the cache (call it at each episode
-    start). Gives the numbers of :func:`step_nlls` for the same rows.
+    the new rows are fed to Sketch-RNN's :class:`IncrementalScorer` (which it wraps, and
+    which only ever appends rows); any other sketch restarts from the start token.
+    ``reset()`` drops the cache (call it at each episode start). Gives the numbers of
+    :func:`step_nlls` for the same rows.
     """
 
     def __init__(self, models: Any) -> None:

@@ -2,7 +2,7 @@
 
 One self-contained page: inline CSS, every response as inline SVG (the seed in its own
 colour), no scripts, fonts or images from anywhere else, so it opens offline. It is built
-from the ``scores.json`` document alone (:func:`vinci_cli.creativity.torrance.run_battery`).
+from the ``scores.json`` document alone (:func:`vinci_cli.creativity.run.run_battery`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from vinci_cli.creativity.measures import composite_reference
 from vinci_cli.sketch.formats import SketchRecord
 from vinci_cli.sketch.render import make_style, render_svg
 
@@ -31,14 +32,14 @@ SUMMARY_ROWS: tuple[tuple[str, str, str, bool | None], ...] = (
     ("elaboration_strokes", "Elaboration (strokes after recognisable)", "{:.2f}", True),
     ("elaboration_ink", "Elaboration (ink px after recognisable)", "{:.0f}", True),
     ("closure", "Resistance to premature closure (0–2)", "{:.2f}", True),
-    ("composite", "Composite (mean z, creativity index)", "{:+.3f}", True),
+    ("composite", "Composite (mean z against this run; see below)", "{:+.3f}", True),
 )
 
 CSS = """
 body { font-family: system-ui, -apple-system, 'Segoe UI', sans-serif; margin: 1.5rem;
        color: #1b1b1b; background: #fafafa; }
 h1 { margin-bottom: 0.2rem; } h2 { margin-top: 2rem; border-bottom: 1px solid #ccc; }
-.meta { color: #555; font-size: 0.9rem; }
+.meta, .note { color: #555; font-size: 0.9rem; }
 table { border-collapse: collapse; margin: 0.8rem 0; background: #fff; }
 th, td { border: 1px solid #d0d0d0; padding: 0.3rem 0.6rem; text-align: right; }
 th:first-child, td:first-child { text-align: left; }
@@ -125,7 +126,8 @@ def _item_table(doc: Mapping[str, Any]) -> str:
                 )
         rows.append(f"<tr><th scope='row'>{_e(it['name'])}</th>{''.join(cells)}</tr>")
     return (
-        '<table id="item-table"><thead><tr><th>Item (composite, fluency, flexibility)</th>'
+        '<table id="item-table"><thead><tr><th>Item (composite against this run, fluency, '
+        "flexibility)</th>"
         f"{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
     )
 
@@ -198,6 +200,10 @@ def render_html(doc: Mapping[str, Any], out_dir: str | Path | None = None) -> st
         )
     parts.append("<h2>Subjects side by side</h2>")
     parts.append(_summary_table(subjects) if subjects else "<p>No subjects.</p>")
+    parts.append(
+        '<p class="note" id="composite-note">'
+        f"{_e(composite_reference(len(subjects), int(doc['responses_per_item'])))}</p>"
+    )
     parts.append("<h2>Per item</h2>")
     parts.append(_item_table(doc))
     by_item: dict[str, dict[str, list]] = {}

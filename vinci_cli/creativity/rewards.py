@@ -3,7 +3,7 @@
 ``recognizable``, ``novelty``, ``creative`` and ``torrance`` (docs/creativity.md gives every
 rule and what each costs per call). All four are incremental: the sketch of an episode grows
 by a row per step, so each keeps the decoder states of the prefix it has read
-(:class:`vinci_cli.creativity.bank.IncrementalScorer`) and feeds only the new rows; ``reset()``
+(:class:`vinci_cli.creativity.bank.PrefixScorer`) and feeds only the new rows; ``reset()``
 (called by the environment at each episode start) drops them. All return values in
 [-1, 1] and expose their parts as ``last_components``.
 """
@@ -17,8 +17,13 @@ from typing import Any
 import numpy as np
 
 from vinci_cli.creativity import bank as classify
+from vinci_cli.creativity import measures
+from vinci_cli.creativity.items import find_item
 from vinci_cli.errors import InputError
-from vinci_cli.sketch.strokes import as_stroke3, concat, ink_length
+from vinci_cli.model import store
+from vinci_cli.model.sketch_rnn import sample
+from vinci_cli.seeding import torch_generator
+from vinci_cli.sketch.strokes import as_stroke3, concat
 
 EMPTY = -1.0
 """What every creativity reward gives a sketch with (almost) nothing drawn after its seed."""
@@ -91,17 +96,12 @@ def _bank(spec: str, beta: float | None, min_margin: float | None,
 
 @lru_cache(maxsize=8)
 def _reference(spec: str) -> Any:
-    from vinci_cli.model import store
-
     return store.load_model(spec)
 
 
 @lru_cache(maxsize=32)
 def _reference_norms(spec: str, samples: int, seed: int) -> tuple[float, float]:
     """Mean and std of the reference model's per-step NLL on its own samples (τ = 1)."""
-    from vinci_cli.model.sketch_rnn import sample
-    from vinci_cli.seeding import torch_generator
-
     model = _reference(spec)
     drawn = sample(model, samples, temperature=1.0, generator=torch_generator(seed))
     nll = classify.step_nlls(model, drawn)
@@ -122,7 +122,7 @@ class _Recogniser:
 
     def __init__(self, bank: classify.ClassBank) -> None:
         self.bank = bank
-        self.scorer = classify.IncrementalScorer(bank.scoring)
+        self.scorer = classify.PrefixScorer(bank.scoring)
 
     def reset(self) -> None:
         self.scorer.reset()
@@ -141,7 +141,7 @@ class _Surprise:
         self.model = _reference(reference)
         self.mean, self.std = _reference_norms(reference, norm_samples, 0)
         self.spread = spread
-        self.scorer = classify.IncrementalScorer([self.model])
+        self.scorer = classify.PrefixScorer([self.model])
 
     def reset(self) -> None:
         self.scorer.reset()
@@ -158,11 +158,6 @@ def _check_min_ink(min_ink: float) -> float:
     if not (math.isfinite(min_ink) and min_ink >= 0):
         raise InputError(f"--reward-opt min_ink={min_ink}: must be >= 0 pixels")
     return float(min_ink)
-
-
-def added_ink(s3: np.ndarray, n_seed: int) -> float:
-    """Pen-down ink (pixels) drawn by the rows after the seed."""
-    return ink_length(s3) - ink_length(s3[:n_seed])
 
 
 def _check_spread(spread: float) -> None:
@@ -200,7 +195,7 @@ class Recognizable:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
-        if added_ink(s3, n_seed) < self.min_ink:
+        if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         v = self.recogniser.verdict(s3)
         if self.target is None:
@@ -242,7 +237,7 @@ class Novelty:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
-        if added_ink(s3, n_seed) < self.min_ink:
+        if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         novel, _ = self.surprise.score(s3, n_seed)
         v = self.recogniser.verdict(s3)
@@ -287,7 +282,7 @@ class Creative:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
-        if added_ink(s3, n_seed) < self.min_ink:
+        if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         v = self.recogniser.verdict(s3)
         r = recognisability(v.probs, self.target)
@@ -324,16 +319,14 @@ class Torrance:
         min_ink: float = MIN_INK,
     ) -> None:
         self.min_ink = _check_min_ink(min_ink)
-        from vinci_cli.creativity import torrance
-
         if population < 2:
             raise InputError(f"--reward-opt population={population}: must be at least 2")
-        self.item = torrance.find_item(item)
-        self.cfg = torrance.ScoringConfig()
+        self.item = find_item(item)
+        self.cfg = measures.ScoringConfig()
         self.bank = _bank(bank, beta, min_margin, max_nll)
         self.reference = _reference(reference)
         self.recogniser = _Recogniser(self.bank)
-        self.surprise = classify.IncrementalScorer([self.reference])
+        self.surprise = classify.PrefixScorer([self.reference])
         self.shares, self.norms = _population(
             item, reference, bank, beta, min_margin, max_nll, population, temperature, seed
         )
@@ -344,10 +337,8 @@ class Torrance:
         self.surprise.reset()
 
     def __call__(self, sketch: Any) -> float:
-        from vinci_cli.creativity import torrance as T
-
         s3, n_seed = _stroke3(sketch)
-        if added_ink(s3, n_seed) < self.min_ink:
+        if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         if n_seed == 0:
             # Drawn on a blank page (the trainer gave no seed): score it as drawn after the
@@ -359,7 +350,7 @@ class Torrance:
                           self.shares)
         if m["surprise"] is None:
             m["surprise"] = self.norms.low_surprise
-        z = T.composite([m], self.norms.norms)
+        z = measures.composite([m], self.norms.norms)
         self.last_components = {k: float(v) for k, v in m.items() if v is not None}
         return float(math.tanh(z)) if z is not None else EMPTY
 
@@ -372,38 +363,33 @@ class _PopNorms:
 
 def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict:
     """One response's Torrance measures (a population of one subject: it is a new class)."""
-    from vinci_cli.creativity import torrance as T
-
     final = bank.prefix_verdicts(steps, [len(s3)])[0]
-    valid = bool(T.builds_on_seed(s3, n_seed, cfg).ok and final.recognised)
+    valid = bool(measures.builds_on_seed(s3, n_seed, cfg).ok and final.recognised)
     first = None
     if valid:
-        ends = T.stroke_ends(s3, n_seed)
+        ends = measures.stroke_ends(s3, n_seed)
         for k, v in zip(ends, bank.prefix_verdicts(steps, ends), strict=True):
             if v.recognised and v.label == final.label:
                 first = k
                 break
-    elab = T.elaboration(s3, first)
+    elab = measures.elaboration(s3, first)
     closure = (
-        T.premature_closure(s3, n_seed, item.gap, cfg).score if item.gap is not None else None
+        measures.premature_closure(s3, n_seed, item.gap, cfg).score
+        if item.gap is not None else None
     )
-    orig = T.originality_points(shares.get(final.label, 0.0), cfg) if valid else 0
+    orig = measures.originality_points(shares.get(final.label, 0.0), cfg) if valid else 0
     surprise = classify.conditional_nll(ref_steps, n_seed) if valid else None
-    return T.response_measures(valid, True, orig, surprise, elab.strokes, closure)
+    return measures.response_measures(valid, True, orig, surprise, elab.strokes, closure)
 
 
 @lru_cache(maxsize=16)
 def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, temperature,
                 seed):
     """Class shares and norms of ``n`` responses the reference model draws on the item."""
-    from vinci_cli.creativity import torrance as T
-    from vinci_cli.model.sketch_rnn import sample
-    from vinci_cli.seeding import torch_generator
-
-    item = T.find_item(item_name)
+    item = find_item(item_name)
     bank = _bank(bank_spec, beta, min_margin, max_nll)
     model = _reference(reference)
-    cfg = T.ScoringConfig()
+    cfg = measures.ScoringConfig()
     drawn = sample(model, n, seed_strokes=item.seed, temperature=temperature,
                    generator=torch_generator(seed))
     drawn = [as_stroke3(d) for d in drawn]
@@ -412,14 +398,14 @@ def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, t
     labels = []
     for j, d in enumerate(drawn):
         v = bank.prefix_verdicts([s[j] for s in steps], [len(d)])[0]
-        if T.builds_on_seed(d, len(item.seed), cfg).ok and v.recognised:
+        if measures.builds_on_seed(d, len(item.seed), cfg).ok and v.recognised:
             labels.append(v.label)
-    shares = T.class_shares(labels)
+    shares = measures.class_shares(labels)
     rows = [
         _response_row(item, d, len(item.seed), [s[j] for s in steps], ref_steps[j], bank, cfg,
                       shares)
         for j, d in enumerate(drawn)
     ]
-    filled = T.fill_surprise(rows)
+    filled = measures.fill_surprise(rows)
     known = [r["surprise"] for r in rows if r["surprise"] is not None]
-    return shares, _PopNorms(T.norms(filled), min(known) if known else None)
+    return shares, _PopNorms(measures.norms(filled), min(known) if known else None)

@@ -1,0 +1,151 @@
+"""The test takers: Sketch-RNN models and trained agents, and the :class:`Responder` that
+draws their responses to the battery's items (used by ``vinci draw`` too).
+
+A model subject is written ``NAME`` or ``NAME@TEMP`` (a sampling temperature for that
+subject only); an agent subject is a trained agent's run directory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vinci_cli.creativity.items import Item
+from vinci_cli.errors import InputError, VinciError
+from vinci_cli.model import store
+from vinci_cli.model.sketch_rnn import sample
+from vinci_cli.rl import trainer
+from vinci_cli.seeding import torch_generator
+from vinci_cli.sketch.strokes import as_stroke3
+
+DEFAULT_TEMPERATURE = 0.5
+"""Sampling temperature of a model subject given without ``@T``."""
+
+
+class Subject(NamedTuple):
+    """A test taker: a Sketch-RNN model sampled at a temperature, or a trained agent."""
+
+    name: str
+    """Unique display name (``sheep@0.5``, ``agent:run1``)."""
+    kind: str
+    """``model`` or ``agent``."""
+    spec: str
+    """The model spec (store name, ``default``, directory, ``.gen.json``) or run directory."""
+    temperature: float | None
+    """Sampling temperature (models only)."""
+
+
+def parse_model_subject(text: str, temperature: float = DEFAULT_TEMPERATURE) -> Subject:
+    """``NAME`` or ``NAME@T`` (a temperature for this subject only) → :class:`Subject`."""
+    spec, t = text, temperature
+    head, sep, tail = text.rpartition("@")
+    if sep and head:
+        try:
+            t = float(tail)
+            spec = head
+        except ValueError:
+            pass
+    if not spec.strip():
+        raise InputError("--model: empty model name")
+    if not (math.isfinite(t) and t > 0):
+        raise InputError(f"--model {text}: temperature must be > 0, got {t}")
+    return Subject(f"{subject_label(spec)}@{t:g}", "model", spec, t)
+
+
+def agent_subject(run_dir: str) -> Subject:
+    """A trained agent's run directory → :class:`Subject` (named ``agent:DIRNAME``)."""
+    return Subject(f"agent:{Path(run_dir).name or run_dir}", "agent", str(run_dir), None)
+
+
+def subject_label(spec: str) -> str:
+    """A short display name of a model spec: the store name or the file's stem."""
+    name = Path(spec).name
+    for suffix in (".gen.json", ".json"):
+        name = name.removesuffix(suffix)
+    return name or spec
+
+
+def unique_names(subjects: Sequence[Subject]) -> list[Subject]:
+    """Append ``#2``, ``#3`` … to repeated subject names."""
+    seen: Counter[str] = Counter()
+    out = []
+    for s in subjects:
+        seen[s.name] += 1
+        out.append(s if seen[s.name] == 1 else s._replace(name=f"{s.name}#{seen[s.name]}"))
+    return out
+
+
+class Responder:
+    """Draws responses to items for one subject (loads its model or agent once)."""
+
+    def __init__(self, subject: Subject, max_len: int | None = None) -> None:
+        self.subject = subject
+        self.max_len = max_len
+        if subject.kind == "model":
+            self.model = store.load_model(subject.spec)
+            self.agent = None
+        elif subject.kind == "agent":
+            self.agent = trainer.load_agent(subject.spec)
+            self.model = None
+            try:
+                env = self.agent.make_env()
+            except VinciError as exc:
+                raise InputError(
+                    f"--agent {subject.spec}: its environment cannot be built ({exc})"
+                ) from None
+            try:
+                size = int(np.prod(env.observation_space.shape))
+            finally:
+                env.close()
+            if size != self.agent.obs_dim:
+                raise InputError(
+                    f"--agent {subject.spec}: trained on observations of size "
+                    f"{self.agent.obs_dim}, but its environment now gives {size} (a different "
+                    "encoder model?)"
+                )
+        else:  # pragma: no cover - Subject is built by the two constructors above
+            raise AssertionError(subject.kind)
+
+    def respond(self, item: Item, n: int, seed: int) -> list[NDArray[np.float32]]:
+        """``n`` responses to ``item`` (seed rows first), reproducible from ``seed``."""
+        return self.draw(item.seed, n, seed)
+
+    def draw(self, seed_strokes: ArrayLike, n: int, seed: int) -> list[NDArray[np.float32]]:
+        """``n`` continuations of stroke-3 pixel ``seed_strokes`` (seed rows first)."""
+        seed_strokes = as_stroke3(seed_strokes)
+
+        if self.model is not None:
+            assert self.subject.temperature is not None
+            gen = torch_generator(seed)
+            return [
+                as_stroke3(s)
+                for s in sample(
+                    self.model,
+                    n,
+                    seed_strokes=seed_strokes,
+                    temperature=self.subject.temperature,
+                    max_len=self.max_len,
+                    generator=gen,
+                )
+            ]
+        assert self.agent is not None
+        env = self.agent.make_env()
+        try:
+            # The target actor is deterministic; its run's exploration noise, seeded per
+            # response, makes the N responses differ (response 0 is the greedy one).
+            return [
+                as_stroke3(
+                    self.agent.rollout(
+                        env, seed_strokes=seed_strokes, greedy=(i == 0), seed=seed + i
+                    )
+                )
+                for i in range(n)
+            ]
+        finally:
+            env.close()
