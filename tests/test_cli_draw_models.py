@@ -178,3 +178,29 @@ def test_svg_without_paths_and_empty_seed(runner: CliRunner, tmp_path: Path) -> 
     empty.write_text('{"strokes": [], "n_seed": 0}')
     err = _fails(runner, "--seed-file", str(empty), "-o", str(tmp_path / "o.svg"))
     assert str(empty) in err
+
+
+@pytest.mark.shared
+@needs_models
+def test_summary_line_off_a_terminal_progress_bar_on_one(runner: CliRunner, tmp_path: Path,
+                                                         monkeypatch) -> None:
+    args = ("--model", SHEEP, "--model", BIRD, "--seed-shape", "circle", "-n", "3", "--seed",
+            "1", "--max-len", "30", "-o", str(tmp_path / "a.json"))
+    res = _ok(runner, *args)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("draw: 3 sketch(es) by sheep@0.5, bird@0.5 in ")
+    monkeypatch.setattr("vinci_cli.cli.common.is_tty", lambda: True)
+    monkeypatch.setattr("vinci_cli.cli.draw.is_tty", lambda: True)
+    res = _ok(runner, *args)
+    assert "draw" in res.stderr and "done" in res.stderr and "sketch(es) by" not in res.stderr
+
+
+def test_help_lists_the_seed_shapes_and_defaults(runner: CliRunner) -> None:
+    from vinci_cli.sketch.render import RenderStyle
+    from vinci_cli.sketch.shapes import seed_shape_names
+
+    res = _run(runner, "--help")
+    assert res.exit_code == 0
+    text = " ".join(res.stdout.replace("│", " ").split())
+    assert all(name in text for name in seed_shape_names())
+    assert "[required]" in text and f"default: ({RenderStyle.size})" in text

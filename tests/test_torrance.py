@@ -397,3 +397,82 @@ def test_population_scores_per_item_or_pooled_over_the_run() -> None:
     a = per_item["subjects"]["a"]
     assert a["flexibility"] == 1 and a["items"]["construction"]["fluency"] == 20
     assert a["sds"] == pytest.approx(measures.semantic_diversity(np.tile([0.9, 0.1], (20, 1))))
+
+
+# ----------------------------------------------------------------------------- newcomer output
+
+
+def test_composite_reference_says_what_the_composite_is_relative_to() -> None:
+    one = measures.composite_reference(1, 4)
+    assert "0 by construction" in one and "own responses" in one
+    many = measures.composite_reference(3, 4)
+    assert "3 subjects" in many and "12 responses per item" in many
+    assert "0 by construction" not in many
+
+
+def test_report_states_the_composite_reference() -> None:
+    from vinci_cli.creativity.report import render_html
+
+    items_ = [find_item("construction")]
+    scored = [_scored("a", "construction", i, "cat") for i in range(2)]
+    pop = battery_run.population_scores(scored, ["a"], items_, ["cat", "dog"], CFG)
+    doc = {"form": "B", "seed": 0, "responses_per_item": 2, "items": [
+        {"name": "construction", "activity": "construction", "shape": "egg",
+         "description": "d"}],
+        "bank": {"classes": ["cat", "dog"], "beta": 4.0, "min_margin": 0.2},
+        "subjects": [{"name": "a", **pop["subjects"]["a"]}], "responses": [], "failures": []}
+    page = render_html(doc)
+    assert 'id="composite-note"' in page and "0 by construction" in page
+
+
+def test_battery_steps_counts_every_tick() -> None:
+    from vinci_cli.creativity.bank import BATCH_SIZE
+
+    assert battery_run.battery_steps(2, 3, 4, False) == 2 + 6 + 1 + 1 + 3 + 1
+    assert battery_run.battery_steps(1, 11, BATCH_SIZE, True) == 1 + 11 + 2 * 11 + 1 + 11 + 1
+
+
+def test_help_shows_the_engine_defaults(runner) -> None:
+    from vinci_cli.cli import torrance as cli_torrance
+    from vinci_cli.creativity.bank import BankConfig
+
+    engine = {"responses": battery_run.RunConfig.responses, "seed": battery_run.RunConfig.seed,
+              "form": battery_run.RunConfig.form,
+              "temperature": subjects.DEFAULT_TEMPERATURE, "beta": BankConfig.beta,
+              "min_margin": BankConfig.min_margin}
+    assert cli_torrance.SHOWN_DEFAULTS == {k: str(v) for k, v in engine.items()}
+    res = _cli(runner, "torrance", "--help")
+    assert res.exit_code == 0
+    text = " ".join(res.stdout.replace("│", " ").split())
+    assert "Required unless --list" in text and "default: 0.05" in text.replace("(", "")
+    assert "completion-open-circle" in text  # --item lists the item names
+
+
+@pytest.mark.shared
+@needs_models
+def test_cli_run_prints_a_summary_line_and_the_composite_note(runner, tmp_path) -> None:
+    out = tmp_path / "rep"
+    args = _run_args(out)
+    i = args.index("--model", args.index("--model") + 1)
+    del args[i : i + 2]  # one subject
+    res = _cli(runner, *args)
+    assert res.exit_code == 0, res.stderr
+    # Not a terminal: no bar, one summary line on stderr.
+    assert res.stderr.strip().splitlines() == [
+        next(line for line in res.stderr.splitlines() if line.startswith("torrance: "))]
+    assert "1 subject(s) × 2 item(s) × 2 response(s) drawn and scored in" in res.stderr
+    assert "0 by construction" in res.stdout
+    assert "0 by construction" in (out / "index.html").read_text()
+
+
+@pytest.mark.shared
+@needs_models
+def test_cli_run_shows_a_progress_bar_on_a_terminal(runner, tmp_path, monkeypatch) -> None:
+    from vinci_cli.cli import common
+
+    monkeypatch.setattr(common, "is_tty", lambda: True)
+    monkeypatch.setattr("vinci_cli.cli.torrance.is_tty", lambda: True)
+    res = _cli(runner, *_run_args(tmp_path / "rep"))
+    assert res.exit_code == 0, res.stderr
+    assert "torrance" in res.stderr and "done" in res.stderr
+    assert "drawn and scored in" not in res.stderr
