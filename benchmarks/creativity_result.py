@@ -172,8 +172,8 @@ def main() -> None:
     items = select_items(args.item, run.form)
     t1 = time.perf_counter()
     scoring = measures.ScoringConfig(originality_pool=args.originality_pool)
-    doc = battery_run.run_battery(responders, items, bank, ref, str(out / f"report{args.tag}"), run,
-                               scoring, on_step=lambda d: print(d, flush=True))
+    doc = battery_run.run_battery(responders, items, bank, ref, str(out / f"report{args.tag}"),
+                                  run, scoring, on_step=lambda d: print(d, flush=True))
     t_test = time.perf_counter() - t1
     md = table(doc)
     pics = grids(doc, out / f"report{args.tag}", ("construction", "repeated-circles"))

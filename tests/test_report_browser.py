@@ -51,7 +51,7 @@ def report(tmp_path_factory) -> Path:
 
     from vinci_cli.creativity import bank as classify
     from vinci_cli.creativity import run as battery_run
-    from vinci_cli.creativity import subjects
+    from vinci_cli.creativity import subjects as subj
     from vinci_cli.creativity.items import select_items
     from vinci_cli.model import store
 
@@ -60,17 +60,17 @@ def report(tmp_path_factory) -> Path:
         ",".join(str(SHARED_MODELS / f"{c}.gen.json") for c in ("sheep", "bird", "rabbit"))
     )
     subjects = [
-        subjects.parse_model_subject(f"{SHARED_MODELS / 'sheep.gen.json'}@0.3"),
-        subjects.parse_model_subject(str(SHARED_MODELS / "rabbit.gen.json")),
+        subj.parse_model_subject(f"{SHARED_MODELS / 'sheep.gen.json'}@0.3"),
+        subj.parse_model_subject(str(SHARED_MODELS / "rabbit.gen.json")),
     ]
     items = select_items(
         ["construction", "completion-corner", "repeated-circles"], "B"
     )
     out = tmp_path_factory.mktemp("report")
-    responders = [subjects.Responder(s, max_len=50) for s in subjects]
+    responders = [subj.Responder(s, max_len=50) for s in subjects]
 
-    class Broken(subjects.Responder):
-        def __init__(self, base: subjects.Responder) -> None:
+    class Broken(subj.Responder):
+        def __init__(self, base: subj.Responder) -> None:
             self.__dict__.update(base.__dict__)
             self.subject = base.subject._replace(name="broken")
 
@@ -80,7 +80,7 @@ def report(tmp_path_factory) -> Path:
     responders.append(Broken(responders[1]))
     ref = ("sheep", store.load_model(str(SHARED_MODELS / "sheep.gen.json")))
     battery_run.run_battery(responders, items, bank, ref, str(out),
-                         battery_run.RunConfig(responses=2, max_len=50))
+                            battery_run.RunConfig(responses=2, max_len=50))
     return out
 
 
@@ -177,8 +177,8 @@ def test_a_hand_built_report_renders_without_models(tmp_path: Path, driver) -> N
                 label, 0.5, np.array([0.75, 0.25]) if label == "cat" else np.array([0.2, 0.8]),
                 True, measures.Validity(60.0, True, True), k == 0 or i == 1, 2 + len(item.seed),
                 measures.Elaboration(1, 20.0, 2), closure, 4.0))
-    pop = battery_run.population_scores(scored, ["subject-a", "subject-b"], items, ["cat", "dog"],
-                                     measures.ScoringConfig())
+    pop = battery_run.population_scores(scored, ["subject-a", "subject-b"], items,
+                                        ["cat", "dog"], measures.ScoringConfig())
     doc = {
         "form": "B", "seed": 0, "responses_per_item": 1, "vinci_version": "test",
         "bank": {"classes": ["cat", "dog"], "beta": 4.0, "min_margin": 0.2},

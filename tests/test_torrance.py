@@ -386,7 +386,7 @@ def test_population_scores_per_item_or_pooled_over_the_run() -> None:
     scored.append(_scored("b", "repeated-circles", 1, "dog", valid=False))
     per_item = battery_run.population_scores(scored, ["a", "b"], items, ["cat", "dog"], CFG)
     pooled = battery_run.population_scores(scored, ["a", "b"], items, ["cat", "dog"],
-                                 measures.ScoringConfig(originality_pool="run"))
+                                           measures.ScoringConfig(originality_pool="run"))
     dog = next(r for r in per_item["responses"] if r["label"] == "dog" and r["valid"])
     assert dog["class_share"] == 1.0 and dog["originality"] == 0
     dog = next(r for r in pooled["responses"] if r["label"] == "dog" and r["valid"])
