@@ -34,6 +34,10 @@ def _modules() -> list[Path]:
     return sorted(p for p in PKG.rglob("*.py") if "assets" not in p.parts)
 
 
+def _is_module(name: str) -> bool:
+    return (PKG / f"{name}.py").is_file() or (PKG / name / "__init__.py").is_file()
+
+
 def _imports(path: Path) -> list[tuple[int, str]]:
     rel = path.relative_to(PKG.parent).with_suffix("")
     package = ".".join(rel.parts[:-1])
@@ -47,7 +51,8 @@ def _imports(path: Path) -> list[tuple[int, str]]:
                 base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
                                 + ([base] if base else []))
             if base == "vinci_cli":  # from vinci_cli import fileio → the leaf itself
-                out += [(node.lineno, f"vinci_cli.{a.name}") for a in node.names]
+                out += [(node.lineno, f"vinci_cli.{a.name}" if _is_module(a.name)
+                         else "vinci_cli") for a in node.names]
             else:
                 out.append((node.lineno, base))
     return [(n, m) for n, m in out if m == "vinci_cli" or m.startswith("vinci_cli.")]
@@ -72,3 +77,21 @@ def test_modules_stay_small(path: Path) -> None:
 def test_every_wing_is_known() -> None:
     wings = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     assert wings <= set(RANK) - {"__main__"}, f"unknown wing(s): {sorted(wings - set(RANK))}"
+
+
+def _local_imports(path: Path) -> list[str]:
+    """``vinci_cli`` imports inside functions (allowed in cli/ only, to keep start-up fast)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.ImportFrom) and (sub.module or "").startswith("vinci_cli"):
+                    out.append(f"line {sub.lineno}: {sub.module}")
+    return out
+
+
+@pytest.mark.parametrize("path", [p for p in _modules() if p.relative_to(PKG).parts[0] != "cli"],
+                         ids=lambda p: str(p.relative_to(PKG)))
+def test_engine_imports_its_own_modules_at_the_top(path: Path) -> None:
+    bad = _local_imports(path)
+    assert not bad, f"{path.relative_to(PKG)} imports Vinci modules inside functions: {bad}"

@@ -26,6 +26,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from vinci_cli.errors import FieldError, InputError, ModelNotFoundError, NotBuiltError
+from vinci_cli.model import store
 from vinci_cli.model.lstm import lstm_update
 from vinci_cli.rewards.registry import Reward, load_reward
 from vinci_cli.sketch.raster import PEN_DOWN, PEN_END, PEN_UP, Canvas, downsample
@@ -357,13 +358,6 @@ def _load_model(model: Any) -> Any:
     if model is not None and not isinstance(model, str):
         return model
     spec = "default" if model is None else model
-    try:
-        from vinci_cli.model import store
-    except ImportError as exc:
-        raise ModelNotFoundError(
-            f"vinci/Sketch-v0: cannot load model {spec!r}: the model store is not available "
-            f"({exc}); pass model=SketchRNN(...) or encoder='none'"
-        ) from exc
     try:
         return store.load_model(spec)
     except (ModelNotFoundError, NotBuiltError) as exc:
