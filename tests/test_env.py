@@ -345,3 +345,25 @@ def test_plugin_reward_with_options_and_components_in_the_env():
     _, _, _, _, info = env.step(LIFT)  # a pen-up move keeps the symmetric V
     assert info["score"] == pytest.approx(1.0)
     assert set(info["reward_components"]) == {"vertical", "horizontal"}
+
+
+def test_registered_with_the_papers_time_limit() -> None:
+    spec = gym.spec("vinci/Sketch-v0")
+    assert spec.max_episode_steps == 200 == SketchEnvConfig().max_strokes
+    env = gym.make("vinci/Sketch-v0", encoder="none", max_episode_steps=7, max_strokes=7)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.zeros(5, np.float32))
+        steps, done = steps + 1, term or trunc
+    assert steps == 7
+    env.close()
+
+
+def test_docstring_follows_the_gymnasium_template() -> None:
+    from vinci_cli.rl.env import SketchEnv
+
+    doc = SketchEnv.__doc__ or ""
+    for section in ("## Description", "## Action Space", "## Observation Space", "## Rewards",
+                    "## Starting State", "## Episode End", "## Arguments"):
+        assert section in doc, section

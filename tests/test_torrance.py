@@ -435,8 +435,9 @@ def test_help_shows_the_engine_defaults(runner) -> None:
     from vinci_cli.cli import torrance as cli_torrance
     from vinci_cli.creativity.bank import BankConfig
 
-    engine = {"responses": battery_run.BatteryConfig.responses, "seed": battery_run.BatteryConfig.seed,
-              "form": battery_run.BatteryConfig.form,
+    cfg = battery_run.BatteryConfig
+    engine = {"responses": cfg.responses, "seed": cfg.seed,
+              "form": cfg.form,
               "temperature": subjects.DEFAULT_TEMPERATURE, "beta": BankConfig.beta,
               "min_margin": BankConfig.min_margin}
     assert cli_torrance.SHOWN_DEFAULTS == {k: str(v) for k, v in engine.items()}

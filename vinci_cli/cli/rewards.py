@@ -61,7 +61,8 @@ def show_cmd(
         out = info.to_dict() | {
             "kind": kind,
             "options": [
-                {"name": o.name, "type": o.type, "default": o.default, "required": o.required}
+                {"name": o.name, "type": o.type, "default": o.default, "required": o.required,
+                 "help": o.help}
                 for o in options
             ],
         }
@@ -72,6 +73,7 @@ def show_cmd(
     console.print(f"package: {_esc(where)}")
     status = "[green]ok[/]" if info.status == "ok" else f"[red]broken[/]: {_esc(info.error or '')}"
     console.print(f"status: {status}")
+    _print_preset(info.preset)
     if kind == "plain":
         console.print("options: none (a plain reward(sketch) function)")
         return
@@ -79,12 +81,25 @@ def show_cmd(
         console.print("options: none")
         return
     table = Table(title="options (--reward-opt KEY=VALUE)")
-    for column in ("option", "type", "default"):
-        table.add_column(column)
+    for column in ("option", "type", "default", "what it does"):
+        table.add_column(column, overflow="fold")
     for o in options:
         default = "(required)" if o.required else repr(o.default)
-        table.add_row(o.name, _esc(o.type), _esc(default))
+        table.add_row(o.name, _esc(o.type), _esc(default), _esc(o.help or "-"))
     console.print(table)
+
+
+def _print_preset(preset: dict[str, dict[str, object]]) -> None:
+    """The reward's training preset as the TOML tables it stands for."""
+    if not any(preset.values()):
+        console.print("preset: none (trained with the defaults)")
+        return
+    console.print("preset (applied by vinci train under --config and flags):")
+    for section, table in preset.items():
+        if table:
+            console.print(f"  \\[{section}]", highlight=False)
+            for key, value in table.items():
+                console.print(f"  {_esc(key)} = {_esc(json.dumps(value))}")
 
 
 def _esc(text: str) -> str:

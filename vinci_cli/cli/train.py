@@ -99,6 +99,10 @@ def register(app: typer.Typer) -> None:
         device: Annotated[DeviceChoice | None, typer.Option(
             "--device", help=field_help(TrainConfig, "device", "Where the networks run."))
         ] = None,
+        threads: Annotated[int | None, typer.Option(
+            "--threads", min=1, help=field_help(TrainConfig, "threads", "torch CPU threads "
+                                                "(none: every core; 1 per run when running "
+                                                "several at once)."))] = None,
         actor_lr: Annotated[float | None, typer.Option(
             "--actor-lr", help=field_help(DDPGConfig, "actor_lr", "Actor Adam lr.", True))
         ] = None,
@@ -165,7 +169,7 @@ def register(app: typer.Typer) -> None:
             "train": dict(episodes=episodes, seed=seed, batch_size=batch_size,
                           learning_starts=learning_starts, train_freq=train_freq,
                           gradient_steps=gradient_steps, eval_every=eval_every,
-                          actor_init=actor_init,
+                          actor_init=actor_init, threads=threads,
                           device=device.value if device is not None else None,
                           seed_shapes=tuple(seed_shape) if seed_shape else None),
         }

@@ -75,6 +75,14 @@ def lstm_update(
     (Semeniuta et al. 2016), never the state. Works for any leading batch dims.
     """
     hidden = c.shape[-1]
+    if ln is None and keep_prob >= 1.0 and forget_bias == 0.0:
+        # the hot path of batch-1 steps (env encoders) and DDPG, whose forget bias is folded
+        # into b: one sigmoid over all four blocks (j's slot unused) costs less than the
+        # Python dispatch of three separate ones
+        sig = torch.sigmoid(gates)
+        si, _, sf, so = sig.split(hidden, dim=-1)
+        new_c = torch.addcmul(c * sf, si, torch.tanh(gates[..., hidden : 2 * hidden]))
+        return LSTMState(torch.tanh(new_c) * so, new_c)
     if ln is not None:
         gates = layer_norm(gates.unflatten(-1, (4, hidden)), ln.gain, ln.bias).flatten(-2)
     i, j, f, o = gates.split(hidden, dim=-1)

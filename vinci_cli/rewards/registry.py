@@ -25,6 +25,7 @@ import importlib.util
 import inspect
 import math
 import numbers
+import re
 import sys
 import types
 import typing
@@ -70,9 +71,20 @@ class OptionSpec(NamedTuple):
     type: str
     default: Any
     required: bool
+    help: str = ""
+    """What the option does, from the factory's docstrings (:func:`option_help`)."""
 
 
 _NO_DEFAULT = inspect.Parameter.empty
+
+
+class RewardSpecError(InputError):
+    """A reward spec names nothing loadable; the message names the ``--reward`` flag, and
+    :func:`reward_info` renames it for ``vinci rewards show``."""
+
+    def __init__(self, spec: str, problem: str, where: str = "--reward") -> None:
+        super().__init__(f"{where} {spec}: {problem}")
+        self.spec, self.problem = spec, problem
 
 
 # --------------------------------------------------------------------------- the guard
@@ -188,14 +200,14 @@ def _load_entry_point(name: str, eps: list[md.EntryPoint]) -> Any:
 
 def _load_file(path: Path, attr: str, spec: str) -> Any:
     if not path.is_file():
-        raise InputError(f"--reward {spec}: file {path} not found")
+        raise RewardSpecError(spec, f"file {path} not found")
     digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
     mod_name = f"vinci_user_reward_{path.stem}_{digest}"
     module = sys.modules.get(mod_name)
     if module is None:
         mspec = importlib.util.spec_from_file_location(mod_name, path)
         if mspec is None or mspec.loader is None:
-            raise InputError(f"--reward {spec}: {path} is not a Python file")
+            raise RewardSpecError(spec, f"{path} is not a Python file")
         module = importlib.util.module_from_spec(mspec)
         try:
             mspec.loader.exec_module(module)
@@ -210,7 +222,7 @@ def _load_module(module_name: str, attr: str, spec: str) -> Any:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name and (module_name == exc.name or module_name.startswith(exc.name + ".")):
-            raise InputError(f"--reward {spec}: no module named {module_name!r}") from exc
+            raise RewardSpecError(spec, f"no module named {module_name!r}") from exc
         raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
     except Exception as exc:
         raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
@@ -221,10 +233,10 @@ def _get_attr(module: types.ModuleType, attr: str, spec: str) -> Any:
     obj: Any = module
     for part in attr.split("."):
         if not hasattr(obj, part):
-            raise InputError(f"--reward {spec}: {module.__name__} has no attribute {attr!r}")
+            raise RewardSpecError(spec, f"{module.__name__} has no attribute {attr!r}")
         obj = getattr(obj, part)
     if not callable(obj):
-        raise InputError(f"--reward {spec}: {attr} is a {type(obj).__name__}, not callable")
+        raise RewardSpecError(spec, f"{attr} is a {type(obj).__name__}, not callable")
     return obj
 
 
@@ -239,13 +251,13 @@ def resolve(spec: str) -> tuple[str, Any, str | None, str | None]:
     if ":" in spec:
         where, _, attr = spec.rpartition(":")
         if not attr or not where:
-            raise InputError(f"--reward {spec}: expected MODULE:ATTR or FILE.py:ATTR")
+            raise RewardSpecError(spec, "expected MODULE:ATTR or FILE.py:ATTR")
         if where.endswith(".py") or "/" in where or "\\" in where:
             return spec, _load_file(Path(where).expanduser(), attr, spec), None, None
         return spec, _load_module(where, attr, spec), None, None
     valid = ", ".join(eps) or "none installed"
-    raise InputError(
-        f"--reward {spec}: unknown reward (registered: {valid}; "
+    raise RewardSpecError(
+        spec, f"unknown reward (registered: {valid}; "
         "or give MODULE:ATTR or FILE.py:ATTR)"
     )
 
@@ -308,6 +320,7 @@ def factory_options(obj: Any) -> list[OptionSpec]:
     if sig is None:
         return []
     hints = _type_hints(obj)
+    docs = option_help(obj)
     out = []
     for p in sig.parameters.values():
         if p.kind in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD):
@@ -316,7 +329,37 @@ def factory_options(obj: Any) -> list[OptionSpec]:
         if hint is _NO_DEFAULT and p.default is not _NO_DEFAULT and p.default is not None:
             hint = type(p.default)
         default = None if p.default is _NO_DEFAULT else p.default
-        out.append(OptionSpec(p.name, _type_name(hint), default, p.default is _NO_DEFAULT))
+        out.append(OptionSpec(p.name, _type_name(hint), default, p.default is _NO_DEFAULT,
+                              docs.get(p.name, "")))
+    return out
+
+
+_DOC_ITEM = re.compile(r"``(\w+)``\s*:\s*(.+?)(?=;\s*``\w+``\s*:|\n\s*\n|$)", re.S)
+_ARGS_ITEM = re.compile(r"^\s{0,8}(\w+)(?:\s*\([^)]*\))?:\s*(.+)$")
+
+
+def option_help(obj: Any) -> dict[str, str]:
+    """Each option's one-line description from the factory's docstrings (the class's and
+    its ``__init__``'s): items of the form ``NAME: text`` with NAME in double backticks
+    (separated by ``;`` or a blank line), or a Google-style ``Args:`` section
+    (docs/rewards.md)."""
+    docs = [inspect.getdoc(obj) or ""]
+    init = getattr(obj, "__init__", None) if inspect.isclass(obj) else None
+    if init is not None and init is not object.__init__:
+        docs.append(inspect.getdoc(init) or "")
+    out: dict[str, str] = {}
+    for doc in docs:
+        for name, text in _DOC_ITEM.findall(doc):
+            out.setdefault(name, " ".join(text.split()).rstrip(";."))
+        lines = doc.splitlines()
+        if "Args:" in (ln.strip() for ln in lines):
+            start = [ln.strip() for ln in lines].index("Args:") + 1
+            for ln in lines[start:]:
+                if ln.strip() and not ln.startswith((" ", "\t")):
+                    break
+                m = _ARGS_ITEM.match(ln)
+                if m:
+                    out.setdefault(m.group(1), m.group(2).strip())
     return out
 
 
@@ -573,7 +616,10 @@ def reward_info(spec: str) -> tuple[RewardInfo, list[OptionSpec], str]:
         package, version = _dist_of(eps[spec][0])
         info, obj = _check(spec, lambda: _load_entry_point(spec, eps[spec]), package, version)
     else:
-        _, found, _, _ = resolve(spec)  # unknown names and missing files raise InputError
+        try:
+            _, found, _, _ = resolve(spec)
+        except RewardSpecError as exc:  # the user typed a name, not a --reward flag
+            raise RewardSpecError(exc.spec, exc.problem, where="reward") from None
         info, obj = _check(spec, lambda: found, None, None)
     if obj is None:
         return info, [], "unknown"

@@ -55,9 +55,10 @@ class TrainConfig:
     empty: a blank page. Training on seeds is what a Torrance-style test asks of an agent."""
     device: str = "auto"
     """``auto``, ``cpu`` or ``cuda`` for the networks."""
-    threads: int | None = 1
-    """torch CPU threads (None: torch's default). One: a batch-64 update is latency-bound,
-    and on a small or shared CPU a second thread mostly waits (docs/benchmarks.md)."""
+    threads: int | None = None
+    """torch CPU threads; None: torch's default, every core. Alone on this 2-core machine two
+    threads train 1.3× faster than one (docs/benchmarks.md); give 1 to each of several runs
+    at once, or they oversubscribe the cores and slow down many times over."""
     batch_size: int = 64
     """Minibatch of each gradient step (Lillicrap et al.: 64)."""
     buffer_size: int = 100_000

@@ -25,6 +25,7 @@ import torch
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from vinci_cli._register import ENV_ID
 from vinci_cli.errors import FieldError, InputError, ModelNotFoundError, NotBuiltError
 from vinci_cli.model import store
 from vinci_cli.model.lstm import lstm_update
@@ -207,6 +208,11 @@ class _Cells:
         self.w_hh = [c.weight_hh for c in self.cells]
         self.ln = [c.ln_params() for c in self.cells]
         self.forget_bias = float(encoder.fw.forget_bias)
+        # plain cells: the forget bias folded into the projection (lstm_update's fast path)
+        self._fold = torch.zeros(4 * self.hidden)
+        if self.ln[0] is None:
+            self._fold[2 * self.hidden : 3 * self.hidden] = self.forget_bias
+            self.forget_bias = 0.0
         self._w_hh2: torch.Tensor | None = None
 
     def zero(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -215,7 +221,7 @@ class _Cells:
 
     def project(self, rows: torch.Tensor, d: int) -> torch.Tensor:
         """Input projections ``x·W_ih + b`` of ``rows (T, 5)`` for direction ``d``."""
-        return self.cells[d].input_projection(rows)
+        return self.cells[d].input_projection(rows) + self._fold
 
     def run(
         self, xw: torch.Tensor, d: int, state: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -371,12 +377,61 @@ def _load_model(model: Any) -> Any:
 
 
 class SketchEnv(gym.Env):
-    """Draw a sketch stroke by stroke; reward = a reward plugin's score of the whole sketch.
+    """
+    ## Description
 
-    ``SketchEnv(render_mode=None, *, model=None, config=None, **options)``: ``options`` are
-    :class:`SketchEnvConfig` fields (``None`` keeps the default), ``model`` a
-    :class:`~vinci_cli.model.sketch_rnn.SketchRNN`, a model-store name or path, or None for the
-    embedded default model (not loaded when ``encoder="none"``).
+    Draw a sketch one stroke per step, as in the Vinci paper (after Ha & Eck 2017 and
+    Lillicrap et al. 2015): the agent sees a frozen Sketch-RNN encoder's latent of the
+    strokes so far and the previous stroke, adds one stroke-5 row, and is paid a pluggable
+    reward's score of the whole sketch. Episodes may start from a seed drawing (a shape or
+    a person's strokes), which the agent then continues.
+
+    ## Action Space
+
+    ``Box(-1, 1, (5,), float32)``: ``dx = a[0]·max_offset``, ``dy = a[1]·max_offset``
+    (pixels; whole pixels with ``snap``), pen = argmax(a[2], a[3], a[4]): p1 (pen down, the
+    next segment is drawn), p2 (lift after this point) or p3 (end; see ``end_action``).
+
+    ## Observation Space
+
+    ``observation="latent"`` (default): ``Box(float32)`` of ``z_size + 5`` values, the
+    encoder's ``mu`` of the sketch so far ⊕ the previous stroke (offsets divided by the
+    model's ``scale_factor``, pen one-hot); bounds are finite (|mu| is bounded by the
+    encoder's weights). ``encoder="none"``: the previous stroke alone (5 values).
+    ``observation="raster"``: ``Box(0, 255, (1, S, S), uint8)``, the canvas fitted into a
+    ``raster_size`` square.
+
+    ## Rewards
+
+    The reward plugin's score of the whole sketch after each step (``reward_mode="score"``,
+    the paper's), or its change since the previous step (``"delta"``: an episode's return is
+    the final score minus the starting one). ``info["score"]`` is the score in both modes.
+    Rewards are found through the ``vinci.rewards`` entry points (docs/rewards.md).
+
+    ## Starting State
+
+    An empty page, or ``options["seed_strokes"]`` (stroke-3 or stroke-5 in pixels) drawn on
+    the canvas and encoded into the first observation. Nothing in the start is random.
+
+    ## Episode End
+
+    Truncation after ``max_strokes`` agent strokes (the paper's 200; the registered time
+    limit is the same). Termination on p3 only with ``end_action="pen"`` after
+    ``min_strokes``; by default p3 is taken as a lift so every episode runs to the limit.
+
+    ## Arguments
+
+    ``gymnasium.make("vinci/Sketch-v0", render_mode=None, *, model=None, config=None,
+    **options)``: ``options`` are :class:`SketchEnvConfig` fields (``reward``,
+    ``reward_options``, ``max_strokes``, ``max_offset``, ``encoder``, ``snap``,
+    ``reward_mode`` …; None keeps the default), ``config`` a whole :class:`SketchEnvConfig`,
+    ``model`` a :class:`~vinci_cli.model.sketch_rnn.SketchRNN`, a model-store name or path,
+    or None for ``config.model`` (the embedded default when that is None too; not loaded
+    when ``encoder="none"``). ``render_mode="rgb_array"`` renders the ink bbox plus border.
+
+    ## Version History
+
+    * v0: the paper's MDP, with streaming/bidirectional encoders, snap and delta rewards.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -475,7 +530,7 @@ class SketchEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._done:
-            raise RuntimeError("vinci/Sketch-v0: step() after the episode ended; call reset()")
+            raise RuntimeError(f"{ENV_ID}: step() after the episode ended; call reset()")
         a = np.asarray(action, dtype=np.float32)
         if a.size != 5:
             raise ValueError(f"vinci/Sketch-v0: action needs 5 values, got shape {a.shape}")
@@ -512,8 +567,9 @@ class SketchEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
 
     @property
-    def strokes(self) -> int:
-        """Agent strokes so far this episode (seed rows not counted)."""
+    def agent_steps(self) -> int:
+        """Strokes the agent drew so far this episode (seed rows not counted); the sketch
+        itself is ``self.sketch.strokes``."""
         return self._t
 
     def stroke3(self) -> NDArray[np.float32]:

@@ -36,7 +36,7 @@ from safetensors.torch import load, save
 
 from vinci_cli import fileio
 from vinci_cli._register import ENV_ID
-from vinci_cli.device import resolve_device
+from vinci_cli.device import keep_freed_memory, resolve_device
 from vinci_cli.errors import InputError, PluginError, VinciError
 from vinci_cli.model.store import load_model
 from vinci_cli.rl.config import RunConfig, load_run_config
@@ -291,6 +291,8 @@ def train(config: RunConfig, run_dir: str | Path,
     device = resolve_device(config.train.device)
     if config.train.threads is not None:
         torch.set_num_threads(config.train.threads)
+    if device.type == "cpu":
+        keep_freed_memory()
     env = make_env(config)
     try:
         return _train(config, run_dir, env, device, progress_callback, resume)

@@ -103,11 +103,6 @@ class Sketch:
         return self._n_seed
 
     @property
-    def n_strokes(self) -> int:
-        """Number of stroke-5 rows (seed included)."""
-        return self._log.n
-
-    @property
     def ended(self) -> bool:
         """Whether the sketch ended with a p3 row."""
         return self._canvas.ended

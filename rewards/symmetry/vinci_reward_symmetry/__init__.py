@@ -47,6 +47,8 @@ class Symmetry:
     """Mirror symmetry of the sketch's ink: 2·overlap − 1 (Dice of ink vs its mirror)."""
 
     def __init__(self, axis: Axis = "best", tolerance: int = 1) -> None:
+        """``axis``: the mirror line, vertical, horizontal, both (their mean) or best (the
+        better of the two); ``tolerance``: pixels an ink pixel may miss its mirror image by."""
         if axis not in ("vertical", "horizontal", "both", "best"):
             raise ValueError(f"axis must be vertical, horizontal, both or best, not {axis!r}")
         if tolerance < 0:
