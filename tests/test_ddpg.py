@@ -9,17 +9,15 @@ import torch
 from vinci_cli.errors import InputError
 from vinci_cli.rl.ddpg import (
     Actor,
-    Batch,
     Critic,
     DDPGAgent,
     DDPGConfig,
-    GaussianNoise,
-    OUNoise,
-    ReplayBuffer,
     init_actor_from_sketch_rnn,
     matmul_flops_per_update,
     td_target,
 )
+from vinci_cli.rl.noise import GaussianNoise, OUNoise
+from vinci_cli.rl.replay import Batch, ReplayBuffer
 
 TINY = DDPGConfig(dec_rnn_size=16, num_mixture=3)
 BATCH = 8

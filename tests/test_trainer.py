@@ -149,7 +149,7 @@ def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path: Path)
 
 
 def test_replay_buffer_state_round_trips_and_shrinks_to_a_smaller_capacity() -> None:
-    from vinci_cli.rl.ddpg import ReplayBuffer
+    from vinci_cli.rl.replay import ReplayBuffer
 
     buf = ReplayBuffer(5, 2, 5, np.random.default_rng(0), 2)
     for i in range(7):  # wraps: holds transitions 2..6, pos 2
@@ -309,8 +309,8 @@ def test_too_short_a_run_says_so() -> None:
 
 
 def test_noise_decays_to_the_final_sigma() -> None:
-    from vinci_cli.rl.ddpg import noise_sigma_at as _noise_sigma
-    from vinci_cli.rl.ddpg import noise_sigmas
+    from vinci_cli.rl.noise import noise_sigma_at as _noise_sigma
+    from vinci_cli.rl.noise import noise_sigmas
 
     cfg = DDPGConfig(noise_sigma=0.2, noise_final_sigma=0.0)
     assert _noise_sigma(cfg, 0, 11) == pytest.approx(0.2)

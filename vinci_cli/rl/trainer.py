@@ -40,14 +40,9 @@ from vinci_cli.device import keep_freed_memory, resolve_device
 from vinci_cli.errors import InputError, PluginError, VinciError
 from vinci_cli.model.store import load_model
 from vinci_cli.rl.config import RunConfig, load_run_config
-from vinci_cli.rl.ddpg import (
-    ACTION_DIM,
-    DDPGAgent,
-    ReplayBuffer,
-    make_noise,
-    noise_sigma_at,
-    noise_sigmas,
-)
+from vinci_cli.rl.ddpg import ACTION_DIM, DDPGAgent
+from vinci_cli.rl.noise import make_noise, noise_sigma_at, noise_sigmas
+from vinci_cli.rl.replay import ReplayBuffer
 from vinci_cli.seeding import derive_seed
 from vinci_cli.sketch.render import write_sketches
 from vinci_cli.sketch.strokes import stroke5_to_stroke3
