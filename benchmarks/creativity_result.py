@@ -72,7 +72,9 @@ def grids(doc: dict, out: Path, items: tuple[str, ...]) -> list[Path]:
         caps = [f"{r['label']}{'' if r['valid'] else ' (invalid)'}" for r in rows]
         safe = "".join(c if c.isalnum() else "_" for c in s["name"])
         path = out / f"grid-{safe}.png"
-        write_sketches(path, recs, size=160, captions=caps, columns=len(rows) // len(items))
+        # one row per item drawn (an --item selection may hold only one of ``items``)
+        columns = max(1, len(rows) // len({r["item"] for r in rows}))
+        write_sketches(path, recs, size=160, captions=caps, columns=columns)
         written.append(path)
     return written
 
@@ -119,6 +121,7 @@ def main() -> None:
     from vinci_cli.creativity import run as battery_run
     from vinci_cli.creativity.items import select_items
     from vinci_cli.model import store
+    from vinci_cli.rl import config as rl_config
     from vinci_cli.rl import trainer
 
     out = Path(args.out)
@@ -129,26 +132,28 @@ def main() -> None:
         if cfg.conditional:
             # The paper's set-up: the env observes the model's encoder latent and the actor
             # starts as the model's decoder (sizes must match the model).
-            extra = {"env_options": {"model": args.model}, "actor_init": args.model,
-                     "dec_rnn_size": cfg.dec_rnn_size, "num_mixture": cfg.num_mixture}
+            env_extra = {"model": args.model}
+            ddpg_extra = {"dec_rnn_size": cfg.dec_rnn_size, "num_mixture": cfg.num_mixture}
+            actor_init = args.model
         else:
             print("note: the model is decoder-only; the trainer's actor_init needs a "
                   "conditional VAE, so the actor starts untrained and observes only the "
                   "previous stroke (encoder none)", flush=True)
-            extra = {"env_options": {"encoder": "none"}}
-        config = trainer.TrainConfig.from_dict({
-            "reward": "creative",
-            "reward_options": {"bank": args.train_bank, "reference": args.reference,
-                               **({} if args.reward_max_nll is None
-                                  else {"max_nll": args.reward_max_nll})},
-            "episodes": args.episodes,
-            "seed": args.seed,
-            "max_strokes": args.max_strokes,
-            "threads": args.threads,
-            "checkpoint_every": 5,
-            "seed_shapes": args.train_seed_shape,
-            **extra,
-        })
+            env_extra, ddpg_extra, actor_init = {"encoder": "none"}, {}, None
+        # as vinci train resolves its flags: defaults < the reward's preset < these
+        config = rl_config.resolve([rl_config.flag_layer({
+            "env": {"reward": "creative",
+                    "reward_options": {"bank": args.train_bank, "reference": args.reference,
+                                       **({} if args.reward_max_nll is None
+                                          else {"max_nll": args.reward_max_nll})},
+                    "max_strokes": args.max_strokes, **env_extra},
+            "ddpg": ddpg_extra,
+            "train": {"episodes": args.episodes, "seed": args.seed, "threads": args.threads,
+                      "checkpoint_every": 5, "seed_shapes": tuple(args.train_seed_shape),
+                      "actor_init": actor_init},
+        })])
+        for note in config.notes():
+            print(f"note: {note}", flush=True)
         print(f"training: {config.to_dict()}", flush=True)
 
         def show(st) -> None:
@@ -159,11 +164,11 @@ def main() -> None:
         print(f"trained in {time.perf_counter() - t0:.0f} s: {summary.to_json()}", flush=True)
     t_train = time.perf_counter() - t0
 
-    subjects = [subjects.agent_subject(str(run_dir))] + [
+    people = [subjects.agent_subject(str(run_dir))] + [
         subjects.parse_model_subject(f"{args.model}@{t}") for t in (0.25, 0.5, 1.0)
     ] + [subjects.parse_model_subject(a) for a in args.also]
     run = battery_run.BatteryConfig(responses=args.responses, seed=args.seed, max_len=args.max_len)
-    responders = [subjects.Responder(s, run.max_len) for s in subjects]
+    responders = [subjects.Responder(s, run.max_len) for s in people]
     bank = classify.ClassBank.load(
         args.bank, classify.BankConfig(**({} if args.max_nll is None else
                                           {"max_nll": args.max_nll}))

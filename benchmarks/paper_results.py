@@ -2,17 +2,20 @@
 
 For each reward and seed this trains a run (``vinci_cli.rl.trainer.train``, the same code as
 ``vinci train``) and reports the final-episode reward, the first episode whose final reward
-reaches 0.9, the greedy target-actor evaluation and what the learned sketch is (bounding box,
-ink, orientation). The bar (issue #4): at least 4 of 5 seeds reach ≥ 0.9 within the episode
+reaches 0.9, the greedy target-actor evaluations (the best one, whose actor is the run's
+``best`` checkpoint, and the last one) and what the learned sketch is (bounding box, ink,
+orientation). The bar (issue #4): at least 4 of 5 seeds reach ≥ 0.9 within the episode
 budget (pixels 20, black-pixels 100) and the greedy evaluation is ≥ 0.9 too.
 
 Writes, under ``--out`` (default ``docs/img``): ``paper-<reward>-curves.png`` (final reward per
 episode, one line per seed; the paper's figures 7b/8b) and ``paper-<reward>-sketches.png`` (each
 seed's greedy sketch drawn by ``vinci_cli.sketch.render``; figures 7a/8a),
 ``paper-<reward>-canvas.png`` (the same episodes as the env's canvas, i.e. the ink the reward
-counted), plus ``--json`` results. Runs go under ``--runs``. Each experiment starts from
-``configs/paper-<reward>.toml`` where there is one (``black-pixels``: a stronger offset
-penalty), then the budget and seed.
+counted), plus ``--json`` results. Runs go under ``--runs``. Each run is configured as
+``vinci train --reward R --episodes N --seed S --threads T --device cpu`` resolves it: the
+defaults, then the reward's preset (``black-pixels``: whole-pixel offsets, per-step score
+changes, offset σ 0.016, offset penalty 3.0; ``vinci rewards show black-pixels``), then
+those flags. ``configs/paper-<reward>.toml`` only writes the same values out; it is not read.
 
     nice -n 5 python benchmarks/paper_results.py --seeds 0 1 2 3 4 [--rewards pixels black-pixels]
     python benchmarks/paper_results.py --reuse ...   # figures and table from finished runs
@@ -30,18 +33,31 @@ from typing import Any
 import numpy as np
 
 from vinci_cli import fileio
-from vinci_cli.rl.trainer import (
-    TrainConfig,
-    load_agent,
-    load_toml_config,
-    merge_config,
-    read_metrics,
-    train,
-)
+from vinci_cli._register import ENV_ID
+from vinci_cli.rl.config import RunConfig, flag_layer, resolve
+from vinci_cli.rl.trainer import load_agent, read_metrics, train
 
 EPISODES = {"pixels": 20, "black-pixels": 100}
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
-"""``paper-<reward>.toml`` here is the experiment's configuration (as ``vinci train --config``)."""
+"""The paper's episode budgets (``--episodes`` overrides them)."""
+
+
+def run_config(reward: str, episodes: int, seed: int, threads: int,
+               model: str | None) -> RunConfig:
+    """The run ``vinci train --reward R --episodes N --seed S --threads T --device cpu
+    [--model M]`` trains: defaults < the reward's preset < these flags."""
+    return resolve([flag_layer({
+        "env": {"reward": reward, "model": model},
+        "train": {"episodes": episodes, "seed": seed, "threads": threads, "device": "cpu"},
+    })])
+
+
+def render_env(config: RunConfig) -> Any:
+    """The run's environment as training built it (``trainer.make_env``), rendering its
+    canvas (``render_mode`` is an argument of the env, not an ``[env]`` field)."""
+    import gymnasium
+
+    return gymnasium.make(ENV_ID, disable_env_checker=True, config=config.env,
+                          render_mode="rgb_array", max_episode_steps=config.env.max_strokes)
 
 
 def describe(strokes: np.ndarray) -> dict[str, Any]:
@@ -136,28 +152,24 @@ def main() -> None:
         sketches, canvases = [], []
         for seed in args.seeds:
             run_dir = args.runs / f"{reward}-seed{seed}"
-            env = {"model": args.model} if args.model else {}
-            toml = CONFIGS / f"paper-{reward}.toml"
-            base = load_toml_config(toml) if toml.is_file() else TrainConfig()
-            cfg = merge_config(base, {"reward": reward, "episodes": budget,
-                                               "seed": seed, "threads": args.threads,
-                                               "env_options": env, "device": "cpu"}, {})
+            cfg = run_config(reward, budget, seed, args.threads, args.model)
             if (run_dir / "summary.json").exists() and args.reuse:
                 done = json.loads((run_dir / "summary.json").read_text())
                 curve = [float(r["final_reward"]) for r in read_metrics(run_dir / "metrics.csv")]
                 final, first = done["final_reward"], done["episodes_to_threshold"]
-                evaluation, wall = done["eval_reward"], done["wall_s"]
+                best_eval, last_eval = done["eval_reward"], done.get("final_eval_reward")
+                best_episode, wall = done.get("best_eval_episode"), done["wall_s"]
             else:
                 t0 = time.perf_counter()
                 curve = []
                 summary = train(cfg, run_dir, lambda st, c=curve: c.append(st.final_reward))
                 wall = time.perf_counter() - t0
                 final, first = summary.final_reward, summary.episodes_to_threshold
-                evaluation = summary.eval_reward
+                best_eval, last_eval = summary.eval_reward, summary.final_eval_reward
+                best_episode = summary.best_eval_episode
             curves[seed] = curve
-            agent = load_agent(run_dir)
-            env = agent.make_env(env_options={**agent.config.env_options,
-                                              "render_mode": "rgb_array"})
+            agent = load_agent(run_dir)  # the best greedy evaluation's actor
+            env = render_env(agent.config)
             fresh = agent.episode(env, seed=0)  # the greedy episode again, in this process
             strokes = fresh.strokes
             canvases.append(env.render()[:, :, 0])  # what the reward saw: the env's own ink
@@ -165,8 +177,9 @@ def main() -> None:
             sketches.append(strokes)
             row = {"reward": reward, "seed": seed, "episodes": budget,
                    "final_reward": final, "episodes_to_0.9": first,
-                   "eval_reward": evaluation, "fresh_eval": fresh.final_reward,
-                   "wall_s": round(wall, 1),
+                   "eval_reward": best_eval, "best_eval_episode": best_episode,
+                   "final_eval_reward": last_eval, "fresh_eval": fresh.final_reward,
+                   "checkpoint": agent.checkpoint, "wall_s": round(wall, 1),
                    "sketch": describe(strokes), "run_dir": str(run_dir)}
             results.append(row)
             print(json.dumps(row), flush=True)
@@ -176,20 +189,33 @@ def main() -> None:
 
         write_sketches(args.out / f"paper-{reward}-sketches.png", sketches)
         fileio.write_bytes(args.out / f"paper-{reward}-canvas.png", canvas_grid(canvases))
-        ok = [r for r in results if r["reward"] == reward
-              and (r["final_reward"] or -1) >= 0.9 and (r["eval_reward"] or -1) >= 0.9]
-        print(f"{reward}: {len(ok)}/{len(args.seeds)} seeds reach final ≥ 0.9 and greedy "
-              f"eval ≥ 0.9 within {budget} episodes", flush=True)
+        mine = [r for r in results if r["reward"] == reward]
+        ok = [r for r in mine if _at_least(r["final_reward"]) and _at_least(r["eval_reward"])]
+        ok_last = [r for r in mine
+                   if _at_least(r["final_reward"]) and _at_least(r["final_eval_reward"])]
+        print(f"{reward}: {len(ok)}/{len(args.seeds)} seeds reach final ≥ 0.9 and best greedy "
+              f"eval ≥ 0.9 within {budget} episodes ({len(ok_last)}/{len(args.seeds)} with the "
+              "last greedy eval)", flush=True)
     if args.json:
         fileio.write_json(args.json, results)
-    print("| reward | seed | final reward | episodes to 0.9 | greedy eval | sketch | wall s |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| reward | seed | final reward | episodes to 0.9 | greedy eval best (episode) | "
+          "greedy eval last | sketch | wall s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results:
         sk = r["sketch"]
-        print(f"| {r['reward']} | {r['seed']} | {r['final_reward']:+.3f} | "
-              f"{r['episodes_to_0.9'] or '—'} | {r['eval_reward']:+.3f} | {sk['shape']} "
-              f"{sk.get('width', 0)}×{sk.get('height', 0)} px, {sk['ink_pixels']} ink | "
-              f"{r['wall_s']} |")
+        print(f"| {r['reward']} | {r['seed']} | {_num(r['final_reward'])} | "
+              f"{r['episodes_to_0.9'] or '—'} | {_num(r['eval_reward'])} "
+              f"({r['best_eval_episode'] or '—'}) | {_num(r['final_eval_reward'])} | "
+              f"{sk['shape']} {sk.get('width', 0)}×{sk.get('height', 0)} px, "
+              f"{sk['ink_pixels']} ink | {r['wall_s']} |")
+
+
+def _at_least(x: float | None, bar: float = 0.9) -> bool:
+    return x is not None and x >= bar
+
+
+def _num(x: float | None) -> str:
+    return "—" if x is None else f"{x:+.3f}"
 
 
 if __name__ == "__main__":

@@ -1,15 +1,20 @@
 """Stable-Baselines3 DDPG vs Vinci's trainer on the same env, side by side in one run.
 
-Both train on ``vinci/Sketch-v0`` with the same reward, episode budget, seed, batch (64),
-τ (0.01), γ (0.99), replay warm-up, per-step updates and OU noise (σ 0.2, θ 0.15, dt 1),
-on one torch thread each. Network sizes are matched in parameters: Vinci's actor and critic
-are Sketch-RNN decoder steps (z → LSTM-512 state, LSTM-512 cell, head; about 1.5 M
-parameters each), SB3's are MLPs with two hidden layers of 1024 (about 1.2 M each). SB3 has
-one learning rate for both networks; it gets its default 1e-3. SB3's OU noise follows
-Vinci's σ schedule (linear from ``noise_sigma`` to ``noise_final_sigma``, set at each episode
-start by a callback), and both see the same environment options (``--config`` applies to
-both). Reported: wall time, the first episode whose final reward reaches 0.9, the last
-episode's final reward, and the greedy (noise-free) episode after training.
+Both train on ``vinci/Sketch-v0`` built from the same resolved ``[env]`` (as
+``vinci train --reward R --episodes N --seed S [--config FILE] [--model M]`` resolves it:
+defaults < the reward's preset < ``--config`` < those flags; for ``black-pixels`` the preset's
+whole-pixel offsets and per-step score changes), with the same episode budget, seed, batch
+(64), τ (0.01), γ (0.99), replay warm-up, per-step updates and OU noise (θ 0.15, dt 1; σ per
+action value as Vinci's, so the preset's offset σ 0.016 too), on one torch thread each.
+Network sizes are matched in parameters: Vinci's actor and critic are Sketch-RNN decoder
+steps (z → LSTM-512 state, LSTM-512 cell, head; about 1.5 M parameters each), SB3's are MLPs
+with two hidden layers of 1024 (about 1.2 M each). SB3 has one learning rate for both
+networks; it gets its default 1e-3. Vinci's actor-loss terms (``offset_l2``) have no SB3
+counterpart. SB3's noise follows Vinci's σ schedule (linear from ``noise_sigma`` to
+``noise_final_sigma``, set at each episode start by a callback), and ``--config`` applies to
+both. Reported: wall time, the first episode whose final reward reaches 0.9, the last
+episode's final reward, the greedy (noise-free) episode of the last actor after training,
+and for Vinci also its best periodic greedy evaluation (the run's ``best`` checkpoint).
 
     nice -n 5 python benchmarks/sb3_compare.py [--reward black-pixels] [--episodes 100] \
         [--config FILE.toml] [--parallel]
@@ -24,35 +29,48 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from vinci_cli.rl.ddpg import noise_sigma_at, noise_sigmas
-from vinci_cli.rl.trainer import (
-    ENV_ID,
-    TrainConfig,
-    load_toml_config,
-    merge_config,
-    train,
-)
+from vinci_cli.rl.config import RunConfig, file_layer, flag_layer, resolve
+from vinci_cli.rl.noise import noise_sigma_at, noise_sigmas
+from vinci_cli.rl.trainer import load_agent, make_env, reward_name, train
 
 
-def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: TrainConfig) -> dict:
-    import gymnasium
+def run_config(reward: str, episodes: int, seed: int, model: str | None,
+               config_file: Path | None) -> tuple[RunConfig, list[str]]:
+    """The run ``vinci train`` would train with these flags (``--threads 1 --device cpu``)
+    and ``--config``, and the notes of reading the file."""
+    notes: list[str] = []
+    layers = [file_layer(config_file, notes)] if config_file is not None else []
+    flags = flag_layer({"env": {"reward": reward, "model": model},
+                        "train": {"episodes": episodes, "seed": seed, "threads": 1,
+                                  "device": "cpu"}})
+    return resolve([*layers, flags]), notes
+
+
+def run_sb3(reward: str, episodes: int, seed: int, model: str | None,
+            config_file: Path | None) -> dict:
+    """SB3 on the run of :func:`run_config` (the arguments, not the config, cross to a
+    ``--parallel`` worker: a RunConfig holds read-only mappings, which do not pickle)."""
     from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
-    import vinci_cli  # noqa: F401
-
-    d = cfg.ddpg
+    cfg, _ = run_config(reward, episodes, seed, model, config_file)
+    d, t = cfg.ddpg, cfg.train
     torch.set_num_threads(1)
-    env = gymnasium.make(ENV_ID, reward=reward, max_strokes=cfg.max_strokes,
-                         max_offset=cfg.max_offset, **{**cfg.env_options, **env_options})
+    env = make_env(cfg)  # Vinci's env, from the same resolved [env] as Vinci's trainer's
     finals: list[float] = []
-    noise = OrnsteinUhlenbeckActionNoise(np.zeros(5), noise_sigmas(d),
-                                         theta=d.noise_theta, dt=1.0)
+    # Vinci's noise process (noise.make_noise): OU restarted at μ each episode, or Gaussian
+    if d.noise == "ou":
+        mu = np.full(5, d.noise_mu)
+        noise: Any = OrnsteinUhlenbeckActionNoise(mu, noise_sigmas(d), theta=d.noise_theta,
+                                                  dt=1.0, initial_noise=mu)
+    else:
+        noise = NormalActionNoise(np.zeros(5), noise_sigmas(d))
 
     class Finals(BaseCallback):
         def _on_step(self) -> bool:
@@ -64,43 +82,46 @@ def run_sb3(reward: str, episodes: int, seed: int, env_options: dict, cfg: Train
                 noise._sigma = noise_sigmas(d, noise_sigma_at(d, len(finals), episodes))
             return True
 
-    model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=d.buffer_size,
-                 learning_starts=d.learning_starts, batch_size=d.batch_size, tau=d.tau,
-                 gamma=d.gamma, train_freq=d.train_freq, gradient_steps=d.gradient_steps,
-                 action_noise=noise, seed=seed, device="cpu",
+    algo = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=t.buffer_size,
+                 learning_starts=t.learning_starts, batch_size=t.batch_size, tau=d.tau,
+                 gamma=d.gamma, train_freq=t.train_freq, gradient_steps=t.gradient_steps,
+                 action_noise=noise, seed=t.seed, device="cpu",
                  policy_kwargs={"net_arch": [1024, 1024]})
-    n_params = sum(p.numel() for p in model.actor.parameters())
+    n_params = sum(p.numel() for p in algo.actor.parameters())
     t0 = time.perf_counter()
-    model.learn(total_timesteps=episodes * cfg.max_strokes, callback=Finals())
+    algo.learn(total_timesteps=episodes * cfg.env.max_strokes, callback=Finals())
     wall = time.perf_counter() - t0
-    obs, _ = env.reset(seed=seed)
+    obs, _ = env.reset(seed=t.seed)
     while True:
-        action, _ = model.predict(obs, deterministic=True)
+        action, _ = algo.predict(obs, deterministic=True)
         obs, r, term, trunc, info = env.step(action)
         if term or trunc:
             r = info.get("score", r)
             break
-    first = next((i + 1 for i, r_ in enumerate(finals) if r_ >= cfg.threshold), None)
+    env.close()
+    first = next((i + 1 for i, r_ in enumerate(finals) if r_ >= t.threshold), None)
     return {"impl": "sb3", "wall_s": round(wall, 1), "episodes": len(finals),
             "episodes_to_0.9": first, "final_reward": finals[-1] if finals else None,
-            "eval_reward": float(r), "actor_params": n_params}
+            "eval_reward": float(r), "best_eval_reward": None, "actor_params": n_params}
 
 
-def run_vinci(reward: str, episodes: int, seed: int, env_options: dict, runs: Path,
-              base: TrainConfig) -> dict:
-    cfg = merge_config(base, {"reward": reward, "episodes": episodes, "seed": seed,
-                              "threads": 1, "device": "cpu",
-                              "env_options": {**base.env_options, **env_options}}, {})
-    run_dir = runs / f"vinci-{reward}-seed{seed}-{int(time.time())}"
+def run_vinci(runs: Path, reward: str, episodes: int, seed: int, model: str | None,
+              config_file: Path | None) -> dict:
+    """Vinci's trainer on the run of :func:`run_config`, under ``runs``."""
+    cfg, _ = run_config(reward, episodes, seed, model, config_file)
+    run_dir = runs / f"vinci-{reward_name(cfg)}-seed{cfg.train.seed}-{int(time.time())}"
     t0 = time.perf_counter()
     s = train(cfg, run_dir)
     wall = time.perf_counter() - t0
-    from vinci_cli.rl.trainer import load_agent
-
     n_params = sum(p.numel() for p in load_agent(run_dir).ddpg.actor.parameters())
     return {"impl": "vinci", "wall_s": round(wall, 1), "episodes": s.episodes,
             "episodes_to_0.9": s.episodes_to_threshold, "final_reward": s.final_reward,
-            "eval_reward": s.eval_reward, "actor_params": n_params}
+            "eval_reward": s.final_eval_reward, "best_eval_reward": s.eval_reward,
+            "best_eval_episode": s.best_eval_episode, "actor_params": n_params}
+
+
+def _num(x: float | None) -> str:
+    return "—" if x is None else f"{x:+.3f}"
 
 
 def main() -> None:
@@ -111,14 +132,18 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="encoder model of the env (default model)")
     ap.add_argument("--runs", type=Path, default=Path("runs/sb3-compare"))
     ap.add_argument("--config", type=Path, default=None,
-                    help="TOML of TrainConfig/DDPGConfig fields for both (as vinci train)")
+                    help="TOML with [env], [ddpg], [train] tables for both (as vinci train "
+                    "--config)")
     ap.add_argument("--parallel", action="store_true", help="run both at the same time")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    base = load_toml_config(args.config) if args.config else TrainConfig()
-    env_options = {"model": args.model} if args.model else {}
-    v_args = (args.reward, args.episodes, args.seed, env_options, args.runs, base)
-    s_args = (args.reward, args.episodes, args.seed, env_options, base)
+    cfg, notes = run_config(args.reward, args.episodes, args.seed, args.model, args.config)
+    for note in [*notes, *cfg.notes()]:
+        print(f"note: {note}", flush=True)
+    print(json.dumps({"config": cfg.to_dict()}), flush=True)
+    spec = (args.reward, args.episodes, args.seed, args.model, args.config)
+    v_args = (args.runs, *spec)
+    s_args = spec
     if args.parallel:
         import multiprocessing as mp
 
@@ -132,11 +157,13 @@ def main() -> None:
         sb3 = run_sb3(*s_args)
     print(json.dumps(vinci), flush=True)
     print(json.dumps(sb3), flush=True)
-    print("| impl | wall s | episodes to 0.9 | last final reward | greedy eval | actor params |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| impl | wall s | episodes to 0.9 | last final reward | greedy eval (last actor) | "
+          "best greedy eval | actor params |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in (vinci, sb3):
         print(f"| {r['impl']} | {r['wall_s']} | {r['episodes_to_0.9'] or 'never'} | "
-              f"{r['final_reward']:+.3f} | {r['eval_reward']:+.3f} | {r['actor_params']:,} |")
+              f"{_num(r['final_reward'])} | {_num(r['eval_reward'])} | "
+              f"{_num(r['best_eval_reward'])} | {r['actor_params']:,} |")
     print(f"wall-time ratio SB3 / Vinci: {sb3['wall_s'] / vinci['wall_s']:.2f}")
 
 
