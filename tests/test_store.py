@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from vinci_cli import folders
 from vinci_cli.cli import app
 from vinci_cli.errors import (
     InputError,
@@ -37,7 +38,9 @@ def gen_file(tmp_path):
 
 def _entries():
     root = store.models_dir()
-    return sorted(p.name for p in root.iterdir()) if root.is_dir() else []
+    # the store's lock file stays (removing a flock'ed file would race a second writer)
+    return (sorted(p.name for p in root.iterdir() if p.name != folders.LOCK_FILE)
+            if root.is_dir() else [])
 
 
 def test_home_follows_vinci_home(tmp_path, monkeypatch):

@@ -1,6 +1,9 @@
 """Atomic file writes: a temp file in the target's folder, fsync, then rename.
 
-A crash or an exception mid-write never leaves a half-written file behind.
+A crash or an exception mid-write never leaves a half-written file behind. A killed
+process (SIGKILL, power loss) can leave its temp file, ``.NAME.XXXXXXXX.tmp``:
+:func:`remove_leftovers` removes those, and :mod:`vinci_cli.folders` calls it under the
+folder's lock before a command writes there again.
 """
 
 from __future__ import annotations
@@ -8,10 +11,15 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
+
+TEMP_SUFFIX = ".tmp"
+_LEFTOVER = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+"""The names :func:`atomic_open`'s temp files have (``tempfile.mkstemp``'s 8 characters)."""
 
 
 @contextlib.contextmanager
@@ -21,7 +29,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[An
         raise ValueError(f"atomic_open supports 'w' and 'wb', not {mode!r}")
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=TEMP_SUFFIX, dir=target.parent)
     try:
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
             yield fh
@@ -59,3 +67,22 @@ def write_text(path: str | os.PathLike[str], text: str) -> Path:
 def write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 2) -> Path:
     """Serialise ``obj`` as JSON to ``path`` atomically (NaN is refused, not written)."""
     return write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def is_leftover(name: str) -> bool:
+    """Whether a file name is one of :func:`atomic_open`'s temp files."""
+    return bool(_LEFTOVER.match(name))
+
+
+def remove_leftovers(folder: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temp files a killed writer left in ``folder`` and its subfolders; only
+    the folder's one writer (who holds its lock) may call this. Returns what was removed."""
+    removed = []
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            if is_leftover(name):
+                path = Path(root) / name
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+                    removed.append(path)
+    return removed

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 from typer.core import TyperCommand
 
+from vinci_cli import folders
 from vinci_cli.cli.common import DeviceChoice, console, err_console, step_progress
 from vinci_cli.errors import InputError
 
@@ -226,6 +227,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError(
                     f"--resume continues the settings saved in {resume}; drop {', '.join(fixed)}"
                 )
+            folders.check(resume, folders.PRETRAIN_RUN, resume=True, option="--resume")
             saved_data, saved_cfg, _ = engine.load_settings(resume)
             engine.read_checkpoint(resume)  # a damaged or old checkpoint fails before the data
             with _preparing(saved_data, saved_cfg.doodles_train, SHAPES):
@@ -236,11 +238,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--run-dir is required for a new run (or --resume DIR)")
             if data is None:
                 raise InputError("--data is required (FILE.npz, FILE.ndjson or 'shapes')")
-            if engine.holds_run(run_dir):
-                raise InputError(
-                    f"--run-dir {run_dir} already holds a run; use --resume {run_dir} "
-                    f"or a new folder"
-                )
+            folders.check(run_dir, folders.PRETRAIN_RUN)  # before the data is loaded
             try:
                 cfg = PretrainConfig(**train_over)
                 model_cfg = SketchRNNConfig(**model_over)

@@ -135,6 +135,7 @@ def register(app: typer.Typer) -> None:
         Composites are z-scores against the run's own subjects: compare subjects within a run.
         """
         # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
+        from vinci_cli import folders
         from vinci_cli.creativity import bank as classify
         from vinci_cli.creativity import run as battery_run
         from vinci_cli.creativity import subjects as subj
@@ -150,6 +151,7 @@ def register(app: typer.Typer) -> None:
             raise InputError("--output/-o REPORT_DIR is required (or use --list)")
         if output.exists() and not output.is_dir():
             raise InputError(f"--output {output}: exists and is not a directory")
+        folders.check(output, folders.REPORT, option="--output")  # before any model loads
         if not model and not agent:
             raise InputError("give at least one subject: --model NAME or --agent RUN_DIR")
         run = _dataclass(battery_run.BatteryConfig, responses=responses, seed=seed, form=form,

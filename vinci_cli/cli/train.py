@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
+from vinci_cli import folders
 from vinci_cli.cli.common import DeviceChoice, console, err_console, field_help, step_progress
 from vinci_cli.errors import InputError, one_line
 from vinci_cli.rl import trainer
@@ -182,6 +183,7 @@ def register(app: typer.Typer) -> None:
             if given:
                 raise InputError(f"--resume continues a run as configured; drop "
                                  f"{', '.join('--' + k.replace('_', '-') for k in given)}")
+            folders.check(resume, folders.TRAIN_RUN, resume=True, option="--resume")
             config = load_run_config(resume, notes)
             done = len(trainer.read_metrics(Path(resume) / "metrics.csv"))
             if episodes is not None and episodes < done:
@@ -197,6 +199,7 @@ def register(app: typer.Typer) -> None:
             layers = [file_layer(config_file, notes)] if config_file is not None else []
             config = resolve([*layers, flag_layer(flags)])
             target = run_dir or trainer.default_run_dir(config)
+            folders.check(target, folders.TRAIN_RUN)  # before the environment is built
             done = 0
         for note in [*notes, *config.notes()]:
             err_console.print(f"note: {one_line(note)}", markup=False)

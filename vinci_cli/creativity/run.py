@@ -1,5 +1,6 @@
 """Running the Torrance-style battery: drawing, scoring, the ``scores.json`` document and the
-report folder (``scores.json``, ``responses/`` pictures, ``index.html``).
+report folder (``scores.json``, ``responses/`` pictures, ``index.html``; a missing or empty
+folder, marked ``torrance-report`` and locked while it is written, :mod:`vinci_cli.folders`).
 
 The per-response measures are :mod:`vinci_cli.creativity.measures`; the population half
 (originality shares, norms, composites) is :func:`population_scores`. The composite is a
@@ -22,7 +23,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 import vinci_cli  # the package itself, for __version__
-from vinci_cli import fileio
+from vinci_cli import fileio, folders
 from vinci_cli.creativity import report as report_mod
 from vinci_cli.creativity.bank import BATCH_SIZE, ClassBank, conditional_nll, step_nlls_many
 from vinci_cli.creativity.items import FORMS, Item
@@ -325,6 +326,7 @@ def run_battery(
     run = run or BatteryConfig()
     scoring = scoring or ScoringConfig()
     out = Path(out_dir)
+    folders.check(out, folders.REPORT, option="--output")  # a missing or empty folder only
     tick = on_step if callable(on_step) else (lambda _d: None)
     responders = []
     for s in subjects:
@@ -395,6 +397,13 @@ def run_battery(
         "responses": pop["responses"],
         "failures": failures,
     }
+    with folders.writing(out, folders.REPORT, option="--output"):
+        _write_report(out, doc, items, run, tick)
+    return doc
+
+
+def _write_report(out: Path, doc: dict, items: Sequence[Item], run: BatteryConfig,
+                  tick: Callable[[str], None]) -> None:
     pictures = out / "responses"
     for item in items:
         for row in (r for r in doc["responses"] if r["item"] == item.name):
@@ -408,7 +417,6 @@ def run_battery(
     fileio.write_json(out / "scores.json", doc)
     fileio.write_text(out / "index.html", report_mod.render_html(doc, out))
     tick("report written")
-    return doc
 
 
 def _one_line(exc: BaseException) -> str:

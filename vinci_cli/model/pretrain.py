@@ -14,7 +14,8 @@ is written atomically at each epoch's end, at the end of the run and on Ctrl-C,
 ``checkpoint.json`` last. There is no generator state to save: the data order of epoch
 ``e`` is a permutation derived from ``(seed, e)`` and the randomness of step ``t`` from
 ``(seed, t)``, so a resumed run continues exactly as an uninterrupted one. No pickle is
-ever read: the old ``trainer.pt`` checkpoints are refused.
+ever read: the old ``trainer.pt`` checkpoints are refused. The folder carries the marker
+``.vinci-folder.json`` (kind ``pretrain-run``) and is locked while a run writes it.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
-from vinci_cli import fileio
+from vinci_cli import fileio, folders
 from vinci_cli.errors import InputError, TrainingError
 from vinci_cli.model.pretrain_config import PretrainConfig, kl_weight, learning_rate
 from vinci_cli.model.pretrain_data import (
@@ -124,6 +125,11 @@ def read_checkpoint(out_dir: str | Path) -> tuple[dict[str, Any], dict[str, torc
         tensors = st_load(weights.read_bytes())
     except (OSError, SafetensorError) as exc:
         raise InputError(f"--resume: cannot read the checkpoint {weights} ({exc})") from None
+    bad = next((k for k, t in tensors.items()
+                if t.is_floating_point() and not bool(torch.isfinite(t).all())), None)
+    if bad is not None:
+        raise InputError(f"--resume: the checkpoint {weights} holds NaN or infinite values "
+                         f"(tensor {bad}); the run cannot continue from it")
     return state, tensors
 
 
@@ -333,6 +339,8 @@ class Pretrainer:
         self.last_train: dict[str, float] = {}
         self.train_lengths = np.array([len(t) for t in prep.splits.train], dtype=np.int64)
         self._epoch: tuple[int, list[NDArray[np.int64]]] | None = None
+        self.resumed = False
+        """Whether this run continues ``out_dir``'s checkpoint (set by :meth:`resume`)."""
 
     # -- persistence ---------------------------------------------------------------
 
@@ -368,6 +376,7 @@ class Pretrainer:
         run.last_valid = dict(state.get("last_valid") or {})
         train_rows = [r for r in run.rows if r["split"] == "train"]
         run.last_train = dict(train_rows[-1]) if train_rows else {}
+        run.resumed = True
         return run
 
     def _load_tensors(self, tensors: dict[str, torch.Tensor], path: Path) -> None:
@@ -524,7 +533,16 @@ class Pretrainer:
         return result
 
     def run(self, on_step: Callable[[StepInfo], None] | None = None) -> PretrainResult:
-        """Train to ``total_steps``; Ctrl-C checkpoints and returns ``interrupted=True``."""
+        """Train to ``total_steps``; Ctrl-C checkpoints and returns ``interrupted=True``.
+
+        The run holds ``out_dir``'s lock (:mod:`vinci_cli.folders`) while it writes: a new
+        run needs a missing or empty folder, a resumed one a pre-training run's."""
+        option = "--resume" if self.resumed else "--run-dir"
+        with folders.writing(self.out_dir, folders.PRETRAIN_RUN, resume=self.resumed,
+                             option=option):
+            return self._run(on_step)
+
+    def _run(self, on_step: Callable[[StepInfo], None] | None) -> PretrainResult:
         cfg, per, total = self.cfg, self.steps_per_epoch, self.total_steps
         interrupted = False
         acc: list[dict[str, float]] = []
@@ -600,7 +618,8 @@ def pretrain(
     on_step: Callable[[StepInfo], None] | None = None,
     splits: Splits | None = None,
 ) -> PretrainResult:
-    """Train a new Sketch-RNN on ``data`` into ``out_dir``."""
+    """Train a new Sketch-RNN on ``data`` into ``out_dir`` (missing or empty)."""
+    folders.check(out_dir, folders.PRETRAIN_RUN)  # before the data is loaded
     run = Pretrainer(
         out_dir,
         data,

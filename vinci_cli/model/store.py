@@ -3,7 +3,10 @@
 Each entry is a directory in Vinci's own format (``model.safetensors`` + ``config.json``,
 see :meth:`vinci_cli.model.sketch_rnn.SketchRNN.save`). ``$VINCI_HOME`` defaults to the per-user
 data directory (``platformdirs.user_data_dir("vinci")``). Entries are written to a hidden
-temp directory first and renamed into place, so a failed import leaves nothing behind.
+staging directory (``.staging-NAME-XXXXXXXX``) first and renamed into place, so a failed
+import leaves nothing behind; one killed mid-write leaves a staging directory that the next
+import (under the store's lock, :mod:`vinci_cli.folders`) removes. Each entry carries the
+marker ``.vinci-folder.json`` (kind ``model``); ``--force`` replaces only a model.
 """
 
 from __future__ import annotations
@@ -15,12 +18,13 @@ import shutil
 import tempfile
 import urllib.error
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import platformdirs
 
+from vinci_cli import folders
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, VinciError
 from vinci_cli.model.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json, write_gen_json
@@ -33,6 +37,9 @@ PULL_URL = "https://storage.googleapis.com/quickdraw-models/sketchRNN/large_mode
 """The public bucket of Magenta's sketch-rnn-js models (``<class>.gen.json``)."""
 MAX_DOWNLOAD = 64 * 1024 * 1024
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_STAGING = re.compile(r"^\.(staging-|old-|download-)|^\.[A-Za-z0-9][A-Za-z0-9_.-]*\.[a-z0-9_]{8}$")
+"""Hidden staging folders and downloads: this version's, and the ``.NAME.XXXXXXXX`` ones
+an earlier version's killed import left."""
 
 
 class ModelInfo(NamedTuple):
@@ -175,19 +182,46 @@ def model_info(spec: str) -> ModelInfo:
     return _info(str(model.metadata.get("name") or path.name), path, model)
 
 
-def _install(model: SketchRNN, name: str, overwrite: bool) -> ModelInfo:
-    """Save ``model`` as store entry ``name`` via a temp dir and a rename."""
+def _remove_staging(root: Path) -> None:
+    """Remove the staging folders and downloads killed imports left (under the lock)."""
+    for path in root.iterdir():
+        old = re.match(r"^\.old-(.+)-[a-z0-9_]{8}$", path.name)
+        if old and (path / "entry").is_dir() and not (root / old[1]).exists():
+            os.replace(path / "entry", root / old[1])  # killed mid --force: put it back
+        if _STAGING.match(path.name):
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _store_lock() -> Iterator[Path]:
+    """Hold the store's lock (one writer at a time) and clean what killed writers left."""
     root = models_dir()
     root.mkdir(parents=True, exist_ok=True)
+    with folders.lock(root, option="the model store"):
+        _remove_staging(root)
+        yield root
+
+
+def _install(model: SketchRNN, name: str, overwrite: bool) -> ModelInfo:
+    """Save ``model`` as store entry ``name`` via a staging dir and a rename (the caller
+    holds :func:`_store_lock`)."""
+    root = models_dir()
     final = root / name
     if final.exists() and not overwrite:
         raise InputError(f"model {name!r} is already in the store ({final}); pass --force")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=root))
+    if final.exists() and (not final.is_dir() or folders.kind_of(final) != folders.MODEL):
+        raise InputError(f"{final} is in the store's folder but holds no model; it is "
+                         f"left as it is (move it away to use the name {name!r})")
+    tmp = Path(tempfile.mkdtemp(prefix=f".staging-{name}-", dir=root))
     old: Path | None = None
     try:
         model.save(tmp, metadata={"name": name})
+        folders.mark(tmp, folders.MODEL)
         if final.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{name}.old.", dir=root))
+            old = Path(tempfile.mkdtemp(prefix=f".old-{name}-", dir=root))
             os.replace(final, old / "entry")
         os.replace(tmp, final)
     except BaseException:
@@ -221,7 +255,9 @@ def import_model(
         model = read_gen_json(p)
     else:
         raise ModelNotFoundError(f"{p}: no such model file or directory")
-    return _install(model, check_name(_default_name(p, model) if name is None else name), overwrite)
+    target = check_name(_default_name(p, model) if name is None else name)
+    with _store_lock():
+        return _install(model, target, overwrite)
 
 
 Progress = Callable[[int, int | None], None]
@@ -243,8 +279,14 @@ def pull(
     if (models_dir() / target).exists() and not overwrite:
         raise InputError(f"model {target!r} is already in the store; pass --force")
     url = url_base.rstrip("/") + "/" + name + ".gen.json"
-    models_dir().mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".gen.json", dir=models_dir())
+    with _store_lock():  # the download too: the lock's cleaning never takes a live one
+        return _download(url, name, target, overwrite, progress, timeout)
+
+
+def _download(url: str, name: str, target: str, overwrite: bool, progress: Progress | None,
+              timeout: float) -> ModelInfo:
+    fd, tmp_name = tempfile.mkstemp(prefix=f".download-{name}.", suffix=".gen.json",
+                                    dir=models_dir())
     tmp = Path(tmp_name)
     try:
         try:

@@ -11,10 +11,13 @@ A run directory holds::
     checkpoint-N.safetensors   weights of actor, critic, targets and the Adam moments
     replay-N.npz       the replay buffer at that checkpoint
     best.safetensors   the networks of the best greedy evaluation (``load_agent`` default)
+    .vinci-folder.json the folder's marker (kind ``train-run``), .vinci-lock its lock
 
 ``checkpoint.json`` is written last and atomically, so it always names complete files; with
 the replay buffer saved beside the weights a resumed run is bit-identical to one that ran
-straight through.
+straight through. :mod:`vinci_cli.folders` guards the folder: a new run needs a missing
+or empty one, a resume one of its own kind; one writer at a time; a resume validates the
+checkpoint, replay buffer and metrics before it changes any file.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ import numpy as np
 import torch
 from safetensors.torch import load, save
 
-from vinci_cli import fileio
+from vinci_cli import fileio, folders
 from vinci_cli._register import ENV_ID
 from vinci_cli.device import keep_freed_memory, resolve_device
 from vinci_cli.errors import InputError, PluginError, VinciError
@@ -289,8 +292,12 @@ def train(config: RunConfig, run_dir: str | Path,
     if device.type == "cpu":
         keep_freed_memory()
     env = make_env(config)
+    option = "--resume" if resume else "--run-dir"
     try:
-        return _train(config, run_dir, env, device, progress_callback, resume)
+        # a new run marks its folder now; a resumed one once its checkpoint is validated
+        with folders.writing(run_dir, folders.TRAIN_RUN, resume=resume, option=option,
+                             marked=not resume):
+            return _train(config, run_dir, env, device, progress_callback, resume)
     finally:
         env.close()
 
@@ -334,32 +341,44 @@ def _train(config: RunConfig, run_dir: Path, env: Any, device: torch.device,
     metrics_path = run_dir / "metrics.csv"
     start_episode, total_steps, best_final, wall0 = 0, 0, -math.inf, 0.0
     best = _Best()
-    if resume:
+    if resume:  # validate everything first: a resume that fails changes no file
         ck = _load_checkpoint(run_dir)
+        bad = next((k for k, t in ck.tensors.items()
+                    if t.is_floating_point() and not bool(torch.isfinite(t).all())), None)
+        if bad is not None:
+            raise InputError(f"--resume {str(run_dir)!r}: the checkpoint's tensor {bad} holds "
+                             "NaN or infinite values; the run cannot continue from it")
         try:
             agent.load_state_tensors(ck.tensors)
         except VinciError as exc:
             raise InputError(f"--resume {str(run_dir)!r}: {exc}") from None
         st = ck.state
-        start_episode, total_steps = int(st["episode"]), int(st["total_steps"])
-        best_final = float(st["best_reward"]) if st.get("best_reward") is not None else -math.inf
-        best = _Best(st.get("best_eval_reward"), st.get("best_eval_episode"))
-        wall0, agent.updates = float(st.get("wall_s", 0.0)), int(st.get("updates", 0))
-        buffer.rng.bit_generator.state = st["rng"]["replay"]
         try:
-            with np.load(run_dir / st["replay"]) as arrays:
+            start_episode, total_steps = int(st["episode"]), int(st["total_steps"])
+            best_final = (float(st["best_reward"]) if st.get("best_reward") is not None
+                          else -math.inf)
+            best = _Best(st.get("best_eval_reward"), st.get("best_eval_episode"))
+            wall0, agent.updates = float(st.get("wall_s", 0.0)), int(st.get("updates", 0))
+            buffer.rng.bit_generator.state = st["rng"]["replay"]
+            noise_rng.bit_generator.state = st["rng"]["noise"]
+            replay = run_dir / st["replay"]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise InputError(f"--resume {str(run_dir)!r}: checkpoint.json is damaged "
+                             f"({type(exc).__name__}: {exc})") from None
+        try:
+            with np.load(replay) as arrays:
                 buffer.load_state_arrays(dict(arrays))
         except (OSError, KeyError, ValueError) as exc:
             raise InputError(f"run directory {str(run_dir)!r}: unreadable replay buffer "
                              f"({exc})") from None
-        noise_rng.bit_generator.state = st["rng"]["noise"]
         rows = read_metrics(metrics_path)[:start_episode]
+        try:
+            rewards = [float(r["final_reward"]) for r in rows]
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"--resume {str(run_dir)!r}: metrics.csv is damaged") from None
+        folders.mark(run_dir, folders.TRAIN_RUN)  # a folder of an earlier Vinci gets one
         _write_metrics(metrics_path, rows)  # drop rows after the checkpoint
-        rewards = [float(r["final_reward"]) for r in rows]
     else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if (run_dir / "checkpoint.json").exists():
-            raise InputError(f"--run-dir {str(run_dir)!r} already holds a run (use --resume)")
         _write_metrics(metrics_path, [])
         rewards = []
     fileio.write_json(run_dir / "config.json", {**config.to_dict(), "obs_dim": obs_dim,
