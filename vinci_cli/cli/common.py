@@ -10,14 +10,15 @@ from typing import Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.text import Text
 from typer.core import TyperGroup
 
 from vinci_cli.errors import VinciError, one_line
 
-# soft_wrap keeps each error on one line whatever the terminal width.
-err_console = Console(stderr=True, soft_wrap=True, highlight=False)
-console = Console(highlight=False)
+# soft_wrap keeps each error on one line whatever the terminal width; emoji=False: user text
+# such as ``./nope.py:smile`` prints as typed (rich would turn ``:smile:`` into an emoji).
+err_console = Console(stderr=True, soft_wrap=True, highlight=False, emoji=False)
+console = Console(highlight=False, emoji=False)
 
 
 @dataclass
@@ -36,9 +37,15 @@ class DeviceChoice(StrEnum):
     cuda = "cuda"
 
 
+def error_line(message: str) -> Text:
+    """``error: MESSAGE`` as rich Text: the message (user text, a plugin's words) is never
+    read as markup or emoji, and always one line."""
+    return Text.assemble(("error:", "bold red"), " ", one_line(message))
+
+
 def fail(message: str, code: int) -> None:
     """Print one error line to stderr and exit with ``code`` (CLI layer only)."""
-    err_console.print(f"[bold red]error:[/] {message}", markup=True)
+    err_console.print(error_line(message))
     raise typer.Exit(code)
 
 
@@ -82,10 +89,7 @@ class VinciGroup(TyperGroup):
             ctx = getattr(exc, "ctx", None)
             where = f"{ctx.command_path}: " if ctx is not None else ""
             hint = f"(see '{ctx.command_path} --help')" if ctx is not None else ""
-            err_console.print(
-                f"[bold red]error:[/] {_escape(where + exc.format_message())} {_escape(hint)}",
-                markup=True,
-            )
+            err_console.print(error_line(f"{where}{exc.format_message()} {hint}"))
             sys.exit(exc.exit_code)
         if not standalone_mode:
             return rv
@@ -100,7 +104,7 @@ class VinciGroup(TyperGroup):
         except VinciError as exc:
             if STATE.verbose:
                 err_console.print_exception()
-            fail(_escape(str(exc)), exc.exit_code)
+            fail(str(exc), exc.exit_code)
         except KeyboardInterrupt:
             err_console.print("interrupted", markup=False)
             raise typer.Exit(130) from None
@@ -108,16 +112,12 @@ class VinciGroup(TyperGroup):
             if STATE.verbose:
                 err_console.print_exception()
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-            fail(_escape(f"{where}{exc.strerror or exc}"), 1)
+            fail(f"{where}{exc.strerror or exc}", 1)
         except Exception as exc:
             if STATE.verbose:
                 err_console.print_exception()
             hint = "" if STATE.verbose else " (run with --verbose for the traceback)"
-            fail(_escape(f"internal error: {type(exc).__name__}: {exc}{hint}"), 1)
-
-
-def _escape(text: str) -> str:
-    return escape(one_line(text))
+            fail(f"internal error: {type(exc).__name__}: {exc}{hint}", 1)
 
 
 def is_tty() -> bool:

@@ -49,7 +49,7 @@ def _seed_alone(seed: SketchRecord, n: int) -> list[SketchRecord]:
 
 def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path | None = None,
              temperature: float | None = None, seed_value: int | None = None,
-             max_len: int | None = None) -> list[SketchRecord]:
+             max_len: int | None = None, trust: bool = False) -> list[SketchRecord]:
     """``n`` continuations of ``seed``: by ``models`` (round robin), an ``agent``, the embedded
     default model, or — without any model — the seed alone (a note says so on stderr).
 
@@ -93,7 +93,7 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
         responders = []
         for s in subjects:
             progress.update(task, description=f"loading {s.name}")
-            responders.append(subj.Responder(s, max_len))
+            responders.append(subj.Responder(s, max_len, trust=trust))
             progress.advance(task)
         for j, (resp, idx) in enumerate(zip(responders, share, strict=True)):
             progress.update(task, description=f"drawing {len(idx)} with {resp.subject.name}")
@@ -161,12 +161,18 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option("--agent", metavar="RUN_DIR", help="Roll out a trained agent instead."),
         ] = None,
+        trust_run: Annotated[
+            bool, typer.Option("--trust-run", help="With --agent: let the run's config.json "
+                               "name its reward by module:attr or file.py:attr (code; only "
+                               "for runs from a source you trust, docs/security.md).")
+        ] = False,
         temperature: Annotated[
             float | None, typer.Option("--temperature", "-t", help="Sampling temperature.",
                                        show_default="0.5")
         ] = None,
         seed_value: Annotated[
-            int | None, typer.Option("--seed", help="Seed of the random draws (repeats a run).",
+            int | None, typer.Option("--seed", min=0,
+                                     help="Seed of the random draws (repeats a run).",
                                      show_default="fresh entropy each run")
         ] = None,
         max_len: Annotated[
@@ -222,5 +228,8 @@ def register(app: typer.Typer) -> None:
                  "plain": plain or None, "dots": dots or None}
         make_style(**style)  # bad style options fail before any drawing
         seed = read_seed(seed_shape_name, seed_file, size, points)
-        records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len)
+        if trust_run and agent is None:
+            raise InputError("--trust-run goes with --agent RUN_DIR")
+        records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len,
+                           trust=trust_run)
         write(output, records, **style)

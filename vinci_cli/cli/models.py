@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from vinci_cli.cli.common import console, err_console, is_tty
 
@@ -65,15 +66,15 @@ def list_cmd(
         return
     table = Table("name", "kind", "H", "M", "layer norm", "scale", "max len", "source", "size")
     for i in infos:
-        table.add_row(
-            i.name,
-            i.kind,
+        table.add_row(  # names and sources come from files: plain text, never markup
+            Text(i.name),
+            Text(i.kind),
             str(i.dec_rnn_size),
             str(i.num_mixture),
             "yes" if i.layer_norm else "no",
             f"{i.scale_factor:.4g}",
             str(i.max_seq_len),
-            i.source,
+            Text(i.source),
             _size(i.size_bytes),
         )
     console.print(table)

@@ -42,7 +42,8 @@ def list_cmd(
         table.add_column(column, overflow="fold")
     for i in infos:
         status = "[green]ok[/]" if i.status == "ok" else f"[red]broken[/]: {_esc(i.error or '')}"
-        table.add_row(i.name, _esc(i.description), i.package or "", i.version or "", status)
+        table.add_row(_esc(i.name), _esc(i.description), _esc(i.package or ""),
+                      _esc(i.version or ""), status)
     console.print(table)
 
 
@@ -85,7 +86,7 @@ def show_cmd(
         table.add_column(column, overflow="fold")
     for o in options:
         default = "(required)" if o.required else repr(o.default)
-        table.add_row(o.name, _esc(o.type), _esc(default), _esc(o.help or "-"))
+        table.add_row(_esc(o.name), _esc(o.type), _esc(default), _esc(o.help or "-"))
     console.print(table)
 
 

@@ -56,13 +56,18 @@ def register(app: typer.Typer) -> None:
             typer.Option("--agent", help="A subject: a trained agent's run directory "
                          "(repeatable)."),
         ] = None,
+        trust_run: Annotated[
+            bool, typer.Option("--trust-run", help="Let the --agent runs' config.json name "
+                               "their reward by module:attr or file.py:attr (code; only for "
+                               "runs from a source you trust, docs/security.md).")
+        ] = False,
         responses: Annotated[
             int | None,
             typer.Option("--responses", "-n", help="Responses per subject and item.",
                          show_default=SHOWN_DEFAULTS["responses"]),
         ] = None,
         seed: Annotated[
-            int | None, typer.Option("--seed", help="Seed of the whole run.",
+            int | None, typer.Option("--seed", min=0, help="Seed of the whole run.",
                                      show_default=SHOWN_DEFAULTS["seed"])
         ] = None,
         form: Annotated[
@@ -152,6 +157,8 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--output {output}: exists and is not a directory")
         if not model and not agent:
             raise InputError("give at least one subject: --model NAME or --agent RUN_DIR")
+        if trust_run and not agent:
+            raise InputError("--trust-run goes with --agent RUN_DIR")
         run = _dataclass(battery_run.BatteryConfig, responses=responses, seed=seed, form=form,
                          max_len=max_len, png=False if no_png else None)
         scoring = _dataclass(ScoringConfig, frequent=frequent, rare=rare,
@@ -181,7 +188,7 @@ def register(app: typer.Typer) -> None:
             def step(desc: str) -> None:
                 progress.update(task, advance=1, description=desc)
 
-            responders = [subj.Responder(s, run.max_len) for s in subjects]
+            responders = [subj.Responder(s, run.max_len, trust=trust_run) for s in subjects]
             progress.update(task, description="loading the class bank")
             the_bank = classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg)
             step("loaded the class bank")

@@ -42,6 +42,11 @@ def _env_options(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+TRUST_HELP = ("Let the run's config.json name its reward by module:attr or file.py:attr "
+              "(code; a run folder is otherwise data and may only name a registered reward). "
+              "Only for runs from a source you trust (docs/security.md).")
+
+
 class CheckpointChoice(StrEnum):
     best = "best"
     last = "last"
@@ -156,6 +161,8 @@ def register(app: typer.Typer) -> None:
         resume: Annotated[Path | None, typer.Option(
             "--resume", metavar="DIR", help="Continue the run in DIR as configured "
             "(--episodes may raise its total).")] = None,
+        trust_run: Annotated[bool, typer.Option(
+            "--trust-run", help=TRUST_HELP)] = False,
     ) -> None:
         """Train a DDPG sketching agent on a reward (the paper's experiments)."""
         flags = {
@@ -174,6 +181,9 @@ def register(app: typer.Typer) -> None:
                           seed_shapes=tuple(seed_shape) if seed_shape else None),
         }
         notes: list[str] = []
+        if trust_run and resume is None:
+            raise InputError("--trust-run goes with --resume (a new run's --reward is "
+                             "trusted as given)")
         if resume is not None:
             given = [k for s in flags.values() for k, v in s.items()
                      if v is not None and k not in ("episodes", "device")]
@@ -182,7 +192,7 @@ def register(app: typer.Typer) -> None:
             if given:
                 raise InputError(f"--resume continues a run as configured; drop "
                                  f"{', '.join('--' + k.replace('_', '-') for k in given)}")
-            config = load_run_config(resume, notes)
+            config = load_run_config(resume, notes, trust=trust_run)
             done = len(trainer.read_metrics(Path(resume) / "metrics.csv"))
             if episodes is not None and episodes < done:
                 raise InputError(f"--episodes {episodes}: the run in {str(resume)!r} has "
@@ -236,7 +246,8 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
         random: Annotated[bool, typer.Option(
             "--random", help="A uniform random policy instead (baseline).")] = False,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the episode resets.")] = 0,
+        seed: Annotated[int, typer.Option("--seed", min=0,
+                                          help="Seed of the episode resets.")] = 0,
         output: Annotated[Path | None, typer.Option(
             "--output", "-o", help="Folder for the sketches (default RUN_DIR/eval).")] = None,
         device: Annotated[DeviceChoice, typer.Option("--device", help="Where the networks run.")
@@ -244,9 +255,11 @@ def register(app: typer.Typer) -> None:
         checkpoint: Annotated[CheckpointChoice, typer.Option(
             "--checkpoint", help="best: the best greedy evaluation during training; last: "
             "the final networks.")] = CheckpointChoice.best,
+        trust_run: Annotated[bool, typer.Option("--trust-run", help=TRUST_HELP)] = False,
     ) -> None:
         """Run a trained agent's greedy target actor and report its rewards."""
-        agent = trainer.load_agent(run_dir, device=device.value, checkpoint=checkpoint.value)
+        agent = trainer.load_agent(run_dir, device=device.value, checkpoint=checkpoint.value,
+                                   trust=trust_run)
         env = agent.make_env()
         out_dir = output or Path(run_dir) / "eval"
         results = []
@@ -277,9 +290,11 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps(report))
             return
         from rich.table import Table
+        from rich.text import Text
 
-        table = Table(title=f"{report['policy']} policy on {report['reward']} "
-                      f"({episodes} episodes)")
+        # the reward's name comes from the run folder: plain text, never markup
+        table = Table(title=Text(f"{report['policy']} policy on {report['reward']} "
+                                 f"({episodes} episodes)"))
         for col in ("mean", "std", "min", "max", "mean strokes"):
             table.add_column(col, justify="right")
         table.add_row(*(f"{report[k]:.3f}" for k in ("mean", "std", "min", "max")),

@@ -82,16 +82,20 @@ def unique_names(subjects: Sequence[Subject]) -> list[Subject]:
 
 
 class Responder:
-    """Draws responses to items for one subject (loads its model or agent once)."""
+    """Draws responses to items for one subject (loads its model or agent once).
 
-    def __init__(self, subject: Subject, max_len: int | None = None) -> None:
+    ``trust`` (``--trust-run``) lets an agent's run folder name its reward by
+    ``module:attr`` or ``file.py:attr`` (:func:`vinci_cli.rl.trainer.load_agent`)."""
+
+    def __init__(self, subject: Subject, max_len: int | None = None,
+                 trust: bool = False) -> None:
         self.subject = subject
         self.max_len = max_len
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
             self.agent = None
         elif subject.kind == "agent":
-            self.agent = trainer.load_agent(subject.spec)
+            self.agent = trainer.load_agent(subject.spec, trust=trust)
             self.model = None
             try:
                 env = self.agent.make_env()

@@ -67,8 +67,13 @@ def models_dir() -> Path:
 
 
 def check_name(name: str) -> str:
-    """A store name: letters, digits, ``_ . -``, up to 64 characters; not ``default``."""
-    if not isinstance(name, str) or not _NAME.match(name) or name.endswith(".json"):
+    """A store name: letters, digits, ``_ . -``, up to 64 characters; not ``default``.
+
+    The whole name must match (``re.match`` with ``$`` would let ``"evil\\n"`` through and
+    make a folder with a newline in its name); control characters are refused by name."""
+    if isinstance(name, str) and any(ord(c) < 32 or 127 <= ord(c) < 160 for c in name):
+        raise InputError(f"model name {name!r}: contains a control character")
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name.endswith(".json"):
         raise InputError(
             f"model name {name!r}: use letters, digits, '_', '.', '-' (up to 64, "
             "starting with a letter or digit)"

@@ -37,6 +37,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from vinci_cli.errors import InputError, PluginError, describe_error
+from vinci_cli.rewards.guard import failure, refusal, refused_module, stdout_to_stderr
 from vinci_cli.sketch.view import Sketch
 
 GROUP = "vinci.rewards"
@@ -96,7 +97,13 @@ def check_value(plugin: str, value: Any) -> float:
         return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise PluginError(plugin, f"returned {type(value).__name__} {value!r:.40}, not a number")
-    out = float(value)
+    try:
+        out = float(value)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # 10**400: OverflowError; a Real whose __float__ fails
+        raise PluginError(plugin, f"returned {type(value).__name__} {value!r:.40}, not a "
+                          f"float ({describe_error(exc)})") from None
     if not math.isfinite(out):
         raise PluginError(plugin, f"returned {out}, not a finite number")
     return out
@@ -105,8 +112,10 @@ def check_value(plugin: str, value: Any) -> float:
 class Reward:
     """A loaded reward: calls the plugin's callable and checks what comes back.
 
-    Any exception raised inside the plugin, and any NaN/inf/non-number result, becomes a
-    :class:`PluginError` that names the plugin.
+    Any exception raised inside the plugin (``SystemExit`` and other ``BaseException``
+    subclasses too, KeyboardInterrupt excepted), and any NaN/inf/overflowing/non-number
+    result, becomes a :class:`PluginError` that names the plugin; the plugin's prints go to
+    stderr (:mod:`vinci_cli.rewards.guard`).
     """
 
     def __init__(
@@ -123,12 +132,12 @@ class Reward:
 
     def __call__(self, sketch: Sketch) -> float:
         try:
-            value = self.fn(sketch)
-        except PluginError:
+            with stdout_to_stderr():
+                return check_value(self.name, self.fn(sketch))
+        except (PluginError, KeyboardInterrupt):
             raise
-        except Exception as exc:
-            raise PluginError(self.name, f"raised {describe_error(exc)}") from exc
-        return check_value(self.name, value)
+        except BaseException as exc:
+            raise failure(self.name, "raised", exc) from exc
 
     def reset(self) -> None:
         """Call the plugin's optional ``reset()`` (at each episode start)."""
@@ -136,22 +145,26 @@ class Reward:
         if reset is None or not callable(reset):
             return
         try:
-            reset()
-        except Exception as exc:
-            raise PluginError(self.name, f"reset() raised {describe_error(exc)}") from exc
+            with stdout_to_stderr():
+                reset()
+        except (PluginError, KeyboardInterrupt):
+            raise
+        except BaseException as exc:
+            raise failure(self.name, "reset() raised", exc) from exc
 
     @property
     def components(self) -> dict[str, float] | None:
         """The plugin's ``last_components`` (named parts of the last reward), if it has any."""
-        comps = getattr(self.fn, "last_components", None)
-        if not comps:
-            return None
         try:
-            return {str(k): check_value(self.name, v) for k, v in dict(comps).items()}
-        except PluginError:
+            with stdout_to_stderr():
+                comps = getattr(self.fn, "last_components", None)
+                if not comps:
+                    return None
+                return {str(k): check_value(self.name, v) for k, v in dict(comps).items()}
+        except (PluginError, KeyboardInterrupt):
             raise
-        except Exception as exc:
-            raise PluginError(self.name, f"bad last_components: {describe_error(exc)}") from exc
+        except BaseException as exc:
+            raise failure(self.name, "bad last_components:", exc) from exc
 
     def __repr__(self) -> str:
         return f"Reward({self.name!r}, options={self.options!r})"
@@ -190,9 +203,12 @@ def _load_entry_point(name: str, eps: list[md.EntryPoint]) -> Any:
         owners = ", ".join(f"{_dist_of(ep)[0] or '?'} ({ep.value})" for ep in eps)
         raise PluginError(name, f"registered by several packages: {owners}")
     try:
-        obj = eps[0].load()
-    except Exception as exc:
-        raise PluginError(name, f"failed to import {eps[0].value}: {describe_error(exc)}") from exc
+        with stdout_to_stderr():
+            obj = eps[0].load()
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:
+        raise failure(name, f"failed to import {eps[0].value}:", exc) from exc
     if not callable(obj):
         raise PluginError(name, f"{eps[0].value} is a {type(obj).__name__}, not callable")
     return obj
@@ -210,22 +226,31 @@ def _load_file(path: Path, attr: str, spec: str) -> Any:
             raise RewardSpecError(spec, f"{path} is not a Python file")
         module = importlib.util.module_from_spec(mspec)
         try:
-            mspec.loader.exec_module(module)
-        except Exception as exc:
-            raise PluginError(spec, f"failed to import {path}: {describe_error(exc)}") from exc
+            with stdout_to_stderr():
+                mspec.loader.exec_module(module)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:
+            raise failure(spec, f"failed to import {path}:", exc) from exc
         sys.modules[mod_name] = module
     return _get_attr(module, attr, spec)
 
 
 def _load_module(module_name: str, attr: str, spec: str) -> Any:
+    refused = refused_module(module_name)
+    if refused is not None:  # before importing it: an import runs the module's code
+        raise RewardSpecError(spec, refused)
     try:
-        module = importlib.import_module(module_name)
+        with stdout_to_stderr():
+            module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name and (module_name == exc.name or module_name.startswith(exc.name + ".")):
             raise RewardSpecError(spec, f"no module named {module_name!r}") from exc
         raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
-    except Exception as exc:
-        raise PluginError(spec, f"failed to import {module_name}: {describe_error(exc)}") from exc
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:
+        raise failure(spec, f"failed to import {module_name}:", exc) from exc
     return _get_attr(module, attr, spec)
 
 
@@ -237,6 +262,9 @@ def _get_attr(module: types.ModuleType, attr: str, spec: str) -> Any:
         obj = getattr(obj, part)
     if not callable(obj):
         raise RewardSpecError(spec, f"{attr} is a {type(obj).__name__}, not callable")
+    refused = refusal(obj, module.__name__)
+    if refused is not None:  # only a reward defined for Vinci is ever called
+        raise RewardSpecError(spec, f"{attr} {refused}")
     return obj
 
 
@@ -485,8 +513,9 @@ def _build(
     if missing:
         raise InputError(f"--reward-opt: reward {name!r} needs option(s) {', '.join(missing)}")
     try:
-        fn = obj(**kwargs)
-    except (InputError, PluginError):
+        with stdout_to_stderr():
+            fn = obj(**kwargs)
+    except (InputError, PluginError, KeyboardInterrupt):
         raise
     except ValueError as exc:
         if not kwargs:  # its own defaults fail: the plugin is broken, not the user's input
@@ -495,8 +524,8 @@ def _build(
         raise InputError(
             f"--reward-opt {given} for reward {name!r}: {' '.join(str(exc).split())}"
         ) from exc
-    except Exception as exc:
-        raise PluginError(name, f"factory raised {describe_error(exc)}") from exc
+    except BaseException as exc:
+        raise failure(name, "factory raised", exc) from exc
     if not callable(fn):
         raise PluginError(name, f"factory returned a {type(fn).__name__}, not a callable")
     return fn, kwargs

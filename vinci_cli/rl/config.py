@@ -29,7 +29,8 @@ from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
 
 from vinci_cli.errors import FieldError, InputError
-from vinci_cli.rewards.registry import reward_preset
+from vinci_cli.rewards.guard import check_stored_spec
+from vinci_cli.rewards.registry import reward_names, reward_preset
 from vinci_cli.rl.ddpg import DDPGConfig
 from vinci_cli.rl.env import SketchEnvConfig
 from vinci_cli.sketch.shapes import seed_shape
@@ -397,8 +398,15 @@ def resolve(layers: list[Layer], reward: Any = None, with_preset: bool = True) -
     return cfg
 
 
-def load_run_config(run_dir: str | Path, notes: list[str] | None = None) -> RunConfig:
-    """The :class:`RunConfig` saved in ``run_dir/config.json`` (either format version)."""
+def load_run_config(run_dir: str | Path, notes: list[str] | None = None,
+                    trust: bool = False) -> RunConfig:
+    """The :class:`RunConfig` saved in ``run_dir/config.json`` (either format version).
+
+    A run folder is data: its ``[env] reward`` must be a registered reward name unless
+    ``trust`` (``--trust-run``) allows the ``module:attr`` / ``file.py:attr`` it names, and
+    even then only a reward defined for Vinci is loaded (:mod:`vinci_cli.rewards.guard`).
+    UntrustedRewardError (an InputError) otherwise; nothing is imported before the check.
+    """
     p = Path(run_dir) / "config.json"
     if not p.is_file():
         raise InputError(f"run directory {str(run_dir)!r}: no config.json (not a Vinci run?)")
@@ -425,6 +433,9 @@ def load_run_config(run_dir: str | Path, notes: list[str] | None = None) -> RunC
         sources = {}
     else:
         raise InputError(f"{str(p)!r}: not a Vinci run configuration")
+    reward = tables["env"].get("reward") if isinstance(tables["env"], Mapping) else None
+    if reward is not None:
+        check_stored_spec(reward, reward_names(), f"{str(p)!r}: [env] reward", trust)
     layer = Layer("file", tables, lambda s, n: f"[{s}] {n} in {p}")
     cfg = resolve([layer], with_preset=False)  # a saved run holds every value it used
     kept = {k: str(sources.get(k, "default")) for k in _all_keys()}

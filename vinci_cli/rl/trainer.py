@@ -524,16 +524,21 @@ class Agent:
 
 
 def load_agent(run_dir: str | Path, device: str = "cpu", checkpoint: str = "best",
-               agent_config: tuple[RunConfig, int] | None = None) -> Agent:
+               agent_config: tuple[RunConfig, int] | None = None,
+               trust: bool = False) -> Agent:
     """The trained agent of ``run_dir``: its ``best`` greedy evaluation (falling back to the
-    latest checkpoint when the run has none yet) or its ``last`` checkpoint."""
+    latest checkpoint when the run has none yet) or its ``last`` checkpoint.
+
+    ``trust`` (``--trust-run``) lets the run's config.json name a reward by ``module:attr``
+    or ``file.py:attr``; without it only registered rewards load (:func:`load_run_config`).
+    """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"run directory {str(run_dir)!r} does not exist")
     if checkpoint not in ("best", "last"):
         raise InputError(f"--checkpoint {checkpoint!r}: use best or last")
     if agent_config is None:
-        config = load_run_config(run_dir)
+        config = load_run_config(run_dir, trust=trust)
         try:
             data = json.loads((run_dir / "config.json").read_text(encoding="utf-8"))
             obs_dim = int(data["obs_dim"])
