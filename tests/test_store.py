@@ -113,13 +113,15 @@ def test_pull_offline_and_bad_downloads(monkeypatch, tmp_path):
     def offline(url, timeout=None):
         raise urllib.error.URLError("[Errno -3] Temporary failure in name resolution")
 
+    real = store.urllib.request.urlopen
     monkeypatch.setattr(store.urllib.request, "urlopen", offline)
     with pytest.raises(VinciError, match="offline") as err:
         store.pull("sheep")
     assert err.value.exit_code == 1 and "quickdraw-models/sketchRNN/large_models/sheep" in str(
         err.value
     )
-    monkeypatch.undo()
+    # not monkeypatch.undo(): that also drops the isolated VINCI_HOME (conftest)
+    monkeypatch.setattr(store.urllib.request, "urlopen", real)
     (tmp_path / "trunc.gen.json").write_text('[{"scale_factor": 2.0}, [[4, 15]]')
     with pytest.raises(ModelFormatError, match="truncated"):
         store.pull("trunc", url_base=tmp_path.as_uri())
