@@ -367,10 +367,12 @@ def test_read_seed_file_by_suffix_and_content(tmp_path: Path) -> None:
     sv = tmp_path / "s.svg"
     sv.write_text(_svg('<path d="M0 0 L10 0"/>'))
     assert len(data.read_seed_file(sv).strokes) == 2
-    # Unknown suffixes are sniffed from the content.
-    for src, name in ((sv, "a.txt"), (js, "b.dat"), (nd, "c.log")):
+    # Unknown suffixes are refused, whatever the content: no reader is picked by sniffing.
+    for src, name in ((sv, "a.txt"), (js, "b.dat"), (nd, "c.log"), (sv, "noext")):
         shutil.copy(src, tmp_path / name)
-        assert len(data.read_seed_file(tmp_path / name).strokes) >= 2
+        with pytest.raises(DataFormatError) as err:
+            data.read_seed_file(tmp_path / name)
+        _one_line(err, name, "unknown seed format", ".json, .ndjson, .svg, .npz")
     (tmp_path / "d.bin").write_bytes(b"\x00\x01binary")
     with pytest.raises(DataFormatError) as err:
         data.read_seed_file(tmp_path / "d.bin")
@@ -387,5 +389,8 @@ def test_read_seed_file_npz(tmp_path: Path, shared_data: Path) -> None:
     first = data.load_npz(shared_data / "aaron_sheep.npz")["test"][0]
     np.testing.assert_array_equal(rec.strokes, first)
     assert rec.n_seed == len(first) and rec.meta["split"] == "test"
+    # A zip under another name is not routed to the npz loader.
     shutil.copy(shared_data / "aaron_sheep.npz", tmp_path / "sheep.bin")
-    assert len(data.read_seed_file(tmp_path / "sheep.bin").strokes) == len(first)
+    with pytest.raises(DataFormatError) as err:
+        data.read_seed_file(tmp_path / "sheep.bin")
+    _one_line(err, "sheep.bin", "unknown seed format '.bin'")

@@ -10,9 +10,12 @@ The formats are described in ``docs/formats.md``.
 
 from __future__ import annotations
 
+import io
+import itertools
 import json
 import pickle
 import re
+import struct
 import zipfile
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
@@ -24,7 +27,12 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from vinci_cli import fileio
+try:  # numpy >= 2
+    from numpy._core import multiarray as np_multiarray
+except ImportError:  # numpy 1.x
+    from numpy.core import multiarray as np_multiarray  # type: ignore[no-redef]
+
+from vinci_cli import fileio, limits
 from vinci_cli.errors import DataFormatError
 from vinci_cli.sketch.strokes import FloatArray, as_stroke3, check_finite, polylines_to_stroke3
 
@@ -89,8 +97,24 @@ def _require_file(path: str | Path) -> Path:
     return p
 
 
+def _read_capped(p: Path) -> bytes:
+    """The bytes of ``p``, refused before reading when over the ``file_bytes`` limit."""
+    try:
+        return limits.read_bytes(p, str(p), DataFormatError)
+    except OSError as exc:
+        raise _bad(p, f"cannot be read ({exc.strerror or exc})") from exc
+
+
+def _check_rows(n: int, path: Path, what: str, line: int | None = None) -> None:
+    """Refuse a sketch of more than ``sketch_rows`` rows (before it is converted)."""
+    exc = limits.over("sketch_rows", n, str(path), DataFormatError, f"rows in {what}")
+    if exc is not None:
+        raise _bad(path, str(exc).removeprefix(f"{path}: "), line)
+
+
 def _checked(strokes: Any, path: Path, what: str, line: int | None = None) -> FloatArray:
-    """Validate one stroke-3 sketch read from ``path`` (shape, finiteness, offset range)."""
+    """Validate one stroke-3 sketch read from ``path`` (rows, shape, finiteness, offsets)."""
+    _check_rows(len(strokes), path, what, line)
     try:
         arr = np.asarray(strokes)
         if arr.dtype == object:
@@ -109,30 +133,98 @@ def _checked(strokes: Any, path: Path, what: str, line: int | None = None) -> Fl
 # --------------------------------------------------------------------------------------- npz
 
 
+class _ArraysOnly(pickle.Unpickler):
+    """Unpickles numpy arrays and nothing else: the globals a numpy object array of arrays
+    needs (``np.save`` pickles one as ``_reconstruct`` + ``ndarray`` + ``dtype``). Any other
+    global — ``os.system``, ``builtins.eval``, a class — is refused, so no code runs."""
+
+    _ALLOWED: Mapping[tuple[str, str], Any] = MappingProxyType({
+        ("numpy", "ndarray"): np.ndarray,
+        ("numpy", "dtype"): np.dtype,
+        # Files written by numpy 1.x name numpy.core, numpy 2.x numpy._core.
+        ("numpy.core.multiarray", "_reconstruct"): np_multiarray._reconstruct,
+        ("numpy._core.multiarray", "_reconstruct"): np_multiarray._reconstruct,
+    })
+
+    def find_class(self, module: str, name: str) -> Any:
+        try:
+            return self._ALLOWED[(module, name)]
+        except KeyError:
+            raise pickle.UnpicklingError(f"refused to load {module}.{name}: a sketch-rnn "
+                                         "file holds numpy arrays only") from None
+
+    def persistent_load(self, pid: Any) -> Any:
+        raise pickle.UnpicklingError("refused a persistent reference")
+
+
+def _npy_member(data: bytes, p: Path, key: str) -> list[np.ndarray]:
+    """The sketches of one ``.npy`` member: an object array of numeric arrays."""
+    fh = io.BytesIO(data)
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+    else:
+        raise _bad(p, f"split {key!r}: .npy format {version} is not supported")
+    if len(shape) != 1:
+        raise _bad(p, f"split {key!r} must be a 1-D array of sketches, got shape {shape}")
+    if dtype != np.dtype(object):
+        raise _bad(p, f"split {key!r} must be an object array of (N, 3) sketches, got dtype "
+                   f"{dtype}")
+    limits.check("file_sketches", shape[0], f"{p}: split {key!r}", DataFormatError)
+    items = _ArraysOnly(fh, encoding="latin1").load()
+    if type(items) is not np.ndarray or items.dtype != object or items.shape != tuple(shape):
+        raise _bad(p, f"split {key!r}: the pickled data is not the {shape} array its header "
+                   "announces")
+    sketches = list(items)
+    total = 0
+    for i, s in enumerate(sketches):
+        if type(s) is not np.ndarray or s.dtype.kind not in "iuf":
+            raise _bad(p, f"split {key!r} sketch {i}: not a numeric array "
+                       f"({type(s).__name__})")
+        total += s.nbytes
+    # The pickle could point at one array a million times (memo references): count the data
+    # it expands to against what the member holds.
+    if total > len(data):
+        raise _bad(p, f"split {key!r}: its sketches hold {total:,} bytes, more than the "
+                   f"{len(data):,} bytes stored (shared references)")
+    return sketches
+
+
 def load_npz(path: str | Path) -> dict[str, list[FloatArray]]:
     """Read a sketch-rnn ``.npz`` data set: ``{"train": [...], "valid": [...], "test": [...]}``.
 
-    Each split is a list of float32 stroke-3 arrays in pixels (the files hold int16).
+    Each split is a list of float32 stroke-3 arrays in pixels (the files hold int16). The
+    object arrays are unpickled by :class:`_ArraysOnly`: numpy arrays only, no code runs.
+    Archive and member sizes are checked (``limits``) before anything is decompressed.
     """
     p = _require_file(path)
+    limits.check("npz_bytes", p.stat().st_size, str(p), DataFormatError)
     out: dict[str, list[FloatArray]] = {}
     try:
-        with np.load(p, allow_pickle=True, encoding="latin1") as npz:
-            missing = [k for k in NPZ_KEYS if k not in npz.files]
+        with zipfile.ZipFile(p) as zf:
+            members = {n[:-4] if n.endswith(".npy") else n: zf.getinfo(n)
+                       for n in zf.namelist()}
+            missing = [k for k in NPZ_KEYS if k not in members]
             if missing:
                 raise _bad(p, f"not a sketch-rnn data set: missing split(s) {', '.join(missing)}"
-                           f" (has {', '.join(npz.files) or 'nothing'})")
+                           f" (has {', '.join(members) or 'nothing'})")
             for key in NPZ_KEYS:
-                split = npz[key]
-                if split.ndim != 1:
-                    raise _bad(p, f"split {key!r} must be a 1-D array of sketches, got shape "
-                               f"{split.shape}")
+                info = members[key]
+                limits.check("npz_bytes", info.file_size, f"{p}: split {key!r} unpacked",
+                             DataFormatError)
+                with zf.open(info) as fh:
+                    data = fh.read(info.file_size + 1)
+                split = _npy_member(data, p, key)
                 out[key] = [_checked(s, p, f"split {key!r} sketch {i}")
                             for i, s in enumerate(split)]
     except DataFormatError:
         raise
     except (zipfile.BadZipFile, zlib.error, EOFError, pickle.UnpicklingError, OSError, ValueError,
-            KeyError, AttributeError, ImportError, IndexError, TypeError) as exc:
+            KeyError, AttributeError, ImportError, IndexError, TypeError, MemoryError,
+            RecursionError, NotImplementedError, OverflowError, struct.error,
+            UnicodeDecodeError) as exc:
         raise _bad(p, f"not a readable .npz archive (truncated or corrupt: "
                    f"{type(exc).__name__}: {exc})") from exc
     return out
@@ -148,6 +240,7 @@ def _ndjson_record(obj: Any, path: Path, line: int) -> SketchRecord:
     if not isinstance(drawing, list) or not drawing:
         raise _bad(path, "no 'drawing' list of strokes", line)
     lines = []
+    points = 0
     for j, stroke in enumerate(drawing):
         # Simplified files hold [xs, ys]; raw ones [xs, ys, ts] (times are ignored).
         if not isinstance(stroke, list) or len(stroke) not in (2, 3):
@@ -156,6 +249,8 @@ def _ndjson_record(obj: Any, path: Path, line: int) -> SketchRecord:
         if not (isinstance(xs, list) and isinstance(ys, list)) or len(xs) != len(ys) or not xs:
             raise _bad(path, f"stroke {j}: xs and ys must be non-empty lists of equal length",
                        line)
+        points += len(xs)
+        _check_rows(points, path, "drawing", line)
         xy = np.array([xs, ys])
         if xy.ndim != 2 or xy.dtype.kind not in "iuf":
             raise _bad(path, f"stroke {j}: coordinates must be numbers", line)
@@ -172,21 +267,29 @@ def read_ndjson(path: str | Path, limit: int | None = None) -> list[SketchRecord
     ``drawing`` becomes stroke-3 (its first row moves from the origin to the first point).
     """
     p = _require_file(path)
+    lim = limits.current()
     records: list[SketchRecord] = []
-    try:
-        with p.open("r", encoding="utf-8") as fh:
-            for number, text in enumerate(fh, start=1):
-                if limit is not None and len(records) >= limit:
-                    break
-                if not text.strip():
-                    continue
-                try:
-                    obj = json.loads(text)
-                except json.JSONDecodeError as exc:
-                    raise _bad(p, f"not JSON ({exc.msg} at column {exc.colno})", number) from exc
-                records.append(_ndjson_record(obj, p, number))
-    except UnicodeDecodeError as exc:
-        raise _bad(p, f"not UTF-8 text ({exc.reason})") from exc
+    with p.open("rb") as fh:
+        # readline(n) stops at n bytes: one endless line cannot fill the memory.
+        for number, raw in enumerate(iter(lambda: fh.readline(lim.file_bytes + 1), b""), 1):
+            if limit is not None and len(records) >= limit:
+                break
+            if len(raw) > lim.file_bytes:
+                raise _bad(p, f"line longer than the limit of {lim.file_bytes:,} bytes (raise "
+                           f"it with {limits.ENV['file_bytes']}=N)", number)
+            if not raw.strip():
+                continue
+            if len(records) >= lim.file_sketches:
+                raise _bad(p, f"more than the limit of {lim.file_sketches:,} sketches (raise "
+                           f"it with {limits.ENV['file_sketches']}=N)", number)
+            try:
+                obj = limits.load_json(raw.decode("utf-8"), f"{p}, line {number}",
+                                       DataFormatError)
+            except UnicodeDecodeError as exc:
+                raise _bad(p, f"not UTF-8 text ({exc.reason})", number) from exc
+            except json.JSONDecodeError as exc:
+                raise _bad(p, f"not JSON ({exc.msg} at column {exc.colno})", number) from exc
+            records.append(_ndjson_record(obj, p, number))
     if not records and limit != 0:
         raise _bad(p, "holds no drawings")
     return records
@@ -224,6 +327,8 @@ def _sketch_object(obj: Any, path: Path, what: str) -> SketchRecord:
     if "strokes" not in obj:
         raise _bad(path, f"{what} has no 'strokes' list")
     rows = obj["strokes"]
+    if isinstance(rows, list):
+        _check_rows(len(rows), path, what)
     if not isinstance(rows, list) or not all(
         isinstance(r, list) and len(r) == 3
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
@@ -246,13 +351,18 @@ def _parse_json_constant(name: str) -> Any:
 def read_sketches(path: str | Path) -> list[SketchRecord]:
     """Read the project's sketch JSON: one object, or a list of them, each with ``strokes``."""
     p = _require_file(path)
+    data = _read_capped(p)
     try:
-        obj = json.loads(p.read_text(encoding="utf-8"), parse_constant=_parse_json_constant)
+        obj = limits.load_json(data.decode("utf-8"), str(p), DataFormatError,
+                               parse_constant=_parse_json_constant)
+    except DataFormatError:
+        raise
     except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
         raise _bad(p, f"not a sketch JSON file ({exc})") from exc
     if isinstance(obj, list):
         if not obj:
             raise _bad(p, "holds an empty list of sketches")
+        limits.check("file_sketches", len(obj), str(p), DataFormatError)
         return [_sketch_object(o, p, f"sketch {i}") for i, o in enumerate(obj)]
     return [_sketch_object(obj, p, "the sketch")]
 
@@ -282,13 +392,23 @@ def _bezier(points: Sequence[np.ndarray]) -> np.ndarray:
     return (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * p1 + 3 * (1 - t) * t**2 * p2 + t**3 * p3
 
 
-def parse_svg_path(d: str) -> list[np.ndarray]:
+class TooManyPoints(ValueError):
+    """An SVG path holds more tokens than ``max_tokens``."""
+
+
+def parse_svg_path(d: str, max_tokens: int | None = None) -> list[np.ndarray]:
     """Flatten an SVG path's ``d`` into absolute polylines (one per subpath).
 
     Knows M, L, H, V, C, S, Q, T and Z, absolute and relative; raises ValueError otherwise
-    (elliptical arcs ``A`` are not flattened).
+    (elliptical arcs ``A`` are not flattened), :class:`TooManyPoints` beyond ``max_tokens``
+    commands and numbers (checked before they are collected).
     """
-    tokens = _TOKEN.findall(d)
+    found = _TOKEN.finditer(d)
+    if max_tokens is not None:
+        found = itertools.islice(found, max_tokens + 1)
+    tokens = [m.groups() for m in found]
+    if max_tokens is not None and len(tokens) > max_tokens:
+        raise TooManyPoints(f"more than {max_tokens:,} commands and numbers")
     leftover = _TOKEN.sub("", d).replace(",", "").strip()
     if leftover:
         raise ValueError(f"unexpected text {leftover[:20]!r} in path data")
@@ -389,9 +509,19 @@ def read_svg(path: str | Path) -> SketchRecord:
     elements in document order; ``transform`` attributes are refused rather than ignored.
     """
     p = _require_file(path)
+    data = _read_capped(p)
+    # A seed needs no DTD: refusing one rules out entity expansion ("billion laughs").
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        raise _bad(p, "has a DOCTYPE or ENTITY declaration (not allowed in SVG seeds)")
+    rows = limits.current().sketch_rows
+    # Each element costs a few hundred bytes as a tree node; a seed has at most `rows` points.
+    tags = data.count(b"<")
+    if tags > rows:
+        raise _bad(p, f"holds {tags:,} tags, over the limit of {rows:,} rows of a sketch "
+                   f"(raise it with {limits.ENV['sketch_rows']}=N)")
     try:
-        root = ElementTree.parse(p).getroot()
-    except (ElementTree.ParseError, UnicodeDecodeError) as exc:
+        root = ElementTree.fromstring(data)
+    except (ElementTree.ParseError, UnicodeDecodeError, RecursionError) as exc:
         raise _bad(p, f"not an XML/SVG file ({exc})") from exc
     if _SVG_NS.sub("", root.tag) != "svg":
         raise _bad(p, f"the root element is <{_SVG_NS.sub('', root.tag)}>, not <svg>")
@@ -404,7 +534,9 @@ def read_svg(path: str | Path) -> SketchRecord:
             continue
         try:
             if tag == "path":
-                lines.extend(parse_svg_path(el.get("d", "")))
+                # A point takes at most 3 tokens ("M x y"); a curve makes 12 from 6 numbers.
+                lines.extend(parse_svg_path(el.get("d", ""), 3 * rows + 8))
+                _check_rows(sum(len(ln) for ln in lines), p, "drawing")
             elif tag in ("polyline", "polygon"):
                 pts = _points_attr(el.get("points", ""))
                 if tag == "polygon" and len(pts) > 1:
@@ -414,8 +546,12 @@ def read_svg(path: str | Path) -> SketchRecord:
             else:
                 lines.append(np.array([[float(el.get(a, 0)) for a in ("x1", "y1")],
                                        [float(el.get(a, 0)) for a in ("x2", "y2")]]))
+        except TooManyPoints as exc:
+            raise _bad(p, f"<{tag}>: {exc}, over the limit of {rows:,} rows of a sketch "
+                       f"(raise it with {limits.ENV['sketch_rows']}=N)") from exc
         except ValueError as exc:
             raise _bad(p, f"<{tag}>: {exc}") from exc
+    _check_rows(sum(len(ln) for ln in lines), p, "drawing")
     if not lines:
         raise _bad(p, "holds no usable <path>, <polyline>, <polygon> or <line>")
     strokes = _checked(polylines_to_stroke3(lines), p, "drawing")
@@ -429,24 +565,15 @@ def read_seed_file(path: str | Path) -> SketchRecord:
     """Read a seed drawing: sketch JSON (first record), ``.ndjson`` (first line), SVG, or a
     sketch-rnn ``.npz`` (the first sketch of its ``test`` split).
 
-    The format comes from the suffix; any other suffix is sniffed from the content. The
-    record's ``n_seed`` is set to all its rows (the whole drawing is the seed).
+    The format comes from the suffix alone, never from the content: a file is only read by
+    the reader its name asks for. The record's ``n_seed`` is set to all its rows (the whole
+    drawing is the seed).
     """
     p = _require_file(path)
     suffix = p.suffix.lower()
     if suffix not in SEED_SUFFIXES:
-        with p.open("rb") as fh:
-            head = fh.read(512).lstrip()
-        if head.startswith(b"PK"):
-            suffix = ".npz"
-        elif head.startswith(b"<"):
-            suffix = ".svg"
-        elif head.startswith(b"{") and b'"drawing"' in head:
-            suffix = ".ndjson"
-        elif head.startswith((b"{", b"[")):
-            suffix = ".json"
-        else:
-            raise _bad(p, f"unknown seed format; use a {', '.join(SEED_SUFFIXES)} file")
+        raise _bad(p, f"unknown seed format {suffix or '(no suffix)'!r}; use a "
+                   f"{', '.join(SEED_SUFFIXES)} file")
     if suffix == ".svg":
         rec = read_svg(p)
     elif suffix == ".ndjson":
