@@ -1,8 +1,8 @@
 """The folder layout is the architecture: each wing imports only the wings below it.
 
 sketch → model → rewards → rl → creativity → studio, the CLI on top; ``errors``,
-``fileio``, ``limits``, ``seeding``, ``device`` are leaves every wing may use. Function-local imports
-are for heavy optional dependencies only, never to dodge a cycle, so this checks every
+``fileio``, ``limits``, ``seeding``, ``device`` are leaves every wing may use. Function-local
+imports are for heavy optional dependencies only, never to dodge a cycle, so this checks every
 import statement, at any depth, and the line budget of each module.
 """
 

@@ -63,9 +63,9 @@ ENV = {
 }
 """The environment variable that sets each limit of :class:`Limits`."""
 
-_UNITS = {"file_bytes": "bytes", "npz_bytes": "bytes", "sketch_rows": "rows", "file_sketches": "sketches",
-          "json_depth": "levels", "picture_pixels": "pixels", "gif_pixels": "pixels",
-          "seed_size": "pixels"}
+_UNITS = {"file_bytes": "bytes", "npz_bytes": "bytes", "sketch_rows": "rows",
+          "file_sketches": "sketches", "json_depth": "levels", "picture_pixels": "pixels",
+          "gif_pixels": "pixels", "seed_size": "pixels"}
 
 
 def current() -> Limits:
@@ -94,8 +94,15 @@ def over(name: str, value: float, where: str, error: type[InputError] = InputErr
     if value <= limit:
         return None
     what = what or _UNITS[name]
-    return error(f"{where}: {value:,g} {what} is over the limit of {limit:,g} "
+    return error(f"{where}: {_number(value)} {what} is over the limit of {_number(limit)} "
                  f"(raise it with {ENV[name]}=N)")
+
+
+def _number(value: float) -> str:
+    """``16,777,216`` for whole numbers a person can read, ``1e+300`` for the rest."""
+    if float(value).is_integer() and abs(value) < 1e15:
+        return f"{int(value):,}"
+    return f"{value:g}"
 
 
 def check(name: str, value: float, where: str, error: type[InputError] = InputError,

@@ -16,10 +16,17 @@ from typing import Annotated, Any
 
 import typer
 
+from vinci_cli import limits
 from vinci_cli.cli.common import console, err_console, is_tty, step_progress
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.formats import SketchRecord, read_seed_file
-from vinci_cli.sketch.render import RenderStyle, check_output_path, make_style, write_sketches
+from vinci_cli.sketch.render import (
+    RenderStyle,
+    check_output_path,
+    check_picture,
+    make_style,
+    write_sketches,
+)
 from vinci_cli.sketch.shapes import DEFAULT_SIZE, seed_shape, seed_shape_names
 
 
@@ -31,6 +38,11 @@ def read_seed(shape: str | None, seed_file: Path | None, size: float | None,
     if shape is None and seed_file is None:
         raise InputError("give --seed-shape NAME or --seed-file FILE (see `vinci draw --help`)")
     if shape is not None:
+        # Bounded here to name the options; seed_shape would only name its arguments.
+        if size is not None:
+            limits.check("seed_size", size, f"--size {size:g}")
+        if points is not None:
+            limits.check("sketch_rows", points, f"--points {points}", what="points")
         kwargs: dict[str, Any] = {} if size is None else {"size": size}
         strokes = seed_shape(shape, points=points, **kwargs)
         return SketchRecord(strokes, len(strokes), {"seed_shape": shape})
@@ -220,7 +232,13 @@ def register(app: typer.Typer) -> None:
         style = {"size": png_size, "line_width": line_width, "border": border,
                  "columns": columns, "color": color, "seed_color": seed_color,
                  "plain": plain or None, "dots": dots or None}
-        make_style(**style)  # bad style options fail before any drawing
+        st = make_style(**style)  # bad style options fail before any drawing
+        limits.check("file_sketches", count, f"-n/--count {count}")
+        if max_len is not None:
+            limits.check("sketch_rows", max_len, f"--max-len {max_len}")
+        if output.suffix.lower() != ".json":
+            # The GIF's frames are only known once drawn: write_sketches checks them again.
+            check_picture(count, st, f"--png-size {st.size} with -n {count}")
         seed = read_seed(seed_shape_name, seed_file, size, points)
         records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len)
         write(output, records, **style)

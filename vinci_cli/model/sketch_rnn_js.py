@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vinci_cli import limits
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_text
 from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
@@ -72,7 +73,7 @@ def _shape(path: str | Path, i: int, item: Any) -> tuple[int, ...]:
 def parse_gen_json(text: str, path: str | Path = "<model>") -> SketchRNN:
     """Build an unconditional :class:`SketchRNN` from the text of a ``.gen.json`` file."""
     try:
-        doc = json.loads(text)
+        doc = limits.load_json(text, str(path), ModelFormatError)
     except json.JSONDecodeError as exc:
         raise _fail(path, f"not valid JSON (truncated?): {exc.msg} at char {exc.pos}") from None
     if not isinstance(doc, list) or len(doc) != 3:
@@ -152,9 +153,11 @@ def read_gen_json(path: str | Path) -> SketchRNN:
     if not p.is_file():
         raise ModelNotFoundError(f"{p}: no such model file")
     try:
-        text = p.read_text(encoding="utf-8")
+        text = limits.read_bytes(p, str(p), ModelFormatError).decode("utf-8")
     except UnicodeDecodeError:
         raise _fail(p, "is not UTF-8 JSON text") from None
+    except OSError as exc:
+        raise _fail(p, f"cannot be read ({exc.strerror or exc})") from None
     return parse_gen_json(text, p)
 
 

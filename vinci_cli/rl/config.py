@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
 
+from vinci_cli import limits
 from vinci_cli.errors import FieldError, InputError
 from vinci_cli.rewards.registry import reward_preset
 from vinci_cli.rl.ddpg import DDPGConfig
@@ -309,13 +310,17 @@ def file_layer(path: str | Path, notes: list[str] | None = None) -> Layer:
     converted with a deprecation note appended to ``notes``)."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(limits.read_bytes(p, f"--config {str(p)!r}").decode("utf-8"))
     except FileNotFoundError:
         raise InputError(f"--config {str(p)!r}: no such file") from None
     except IsADirectoryError:
         raise InputError(f"--config {str(p)!r}: is a folder, not a TOML file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"--config {str(p)!r}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib recurses once per level of [[[ or {a={
+        raise InputError(f"--config {str(p)!r}: nested too deeply to read") from None
+    except OSError as exc:
+        raise InputError(f"--config {str(p)!r}: cannot be read ({exc.strerror or exc})") from None
     values = sections_of(data, f"--config {str(p)!r}", notes)
     return Layer("file", values, lambda s, n: f"[{s}] {n} in {p}")
 

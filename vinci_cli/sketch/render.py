@@ -26,7 +26,7 @@ import numpy as np
 import svgwrite
 from PIL import Image, ImageColor, ImageDraw, ImageFont
 
-from vinci_cli import fileio
+from vinci_cli import fileio, limits
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.formats import SketchRecord, write_sketches_json
 from vinci_cli.sketch.strokes import BBox, as_stroke3, bbox, points_bbox, to_absolute
@@ -249,11 +249,27 @@ def _caption_height(style: RenderStyle) -> int:
     return max(12, style.size // 10) if style.captions else 0
 
 
+def picture_size(n: int, style: RenderStyle) -> tuple[int, int]:
+    """Width and height in pixels of the picture of ``n`` sketches (a grid when ``n > 1``)."""
+    cols, rows = _grid_shape(n, style) if n > 1 else (1, 1)
+    return cols * style.size, rows * (style.size + _caption_height(style))
+
+
+def check_picture(n: int, style: RenderStyle, where: str, frames: int = 1) -> None:
+    """Refuse a picture (and an animation of ``frames`` frames) over the pixel limits, before
+    anything is allocated; ``where`` names the options or file in the one-line error."""
+    w, h = picture_size(n, style)
+    limits.check("picture_pixels", w * h, where, InputError, f"pixels ({w}x{h})")
+    limits.check("gif_pixels", w * h * frames, where, InputError,
+                 f"pixels in {frames:,} frames of {w}x{h}")
+
+
 def render_svg_grid(records: Sequence[SketchRecord | Any], style: RenderStyle | None = None
                     ) -> str:
     """Many sketches in one SVG, each fitted into its own ``style.size`` square cell."""
     style = style or RenderStyle()
     recs = [sketch_of(r) for r in records]
+    check_picture(len(recs), style, "SVG grid")
     cols, rows = _grid_shape(len(recs), style)
     cap = _caption_height(style)
     cw, ch = style.size, style.size + cap
@@ -310,6 +326,7 @@ def _raster(recs: Sequence[SketchRecord], style: RenderStyle,
     cols, nrows = _grid_shape(len(recs), style) if grid else (1, 1)
     cap = _caption_height(style)
     cw, ch = style.size, style.size + cap
+    check_picture(len(recs) if grid else 1, style, "picture")
     img = Image.new("RGB", (cols * cw * k, nrows * ch * k), style.paper)
     draw = ImageDraw.Draw(img)
     for i, rec in enumerate(recs):
@@ -365,6 +382,7 @@ def gif_frames(records: Sequence[SketchRecord | Any], style: RenderStyle | None 
     style = style or RenderStyle()
     recs = [sketch_of(r) for r in records]
     cuts = [_frame_cuts(r.strokes, style.rows_per_frame) for r in recs]
+    check_picture(len(recs), style, "GIF", max(len(c) for c in cuts))
     frames: list[Image.Image] = []
     for j in range(max(len(c) for c in cuts)):
         rows = [c[min(j, len(c) - 1)] for c in cuts]
@@ -433,6 +451,10 @@ def write_sketches(path: str | Path,
             make_style(**style)  # still reject unknown options
         return write_sketches_json(p, recs)
     st = make_style(**style)
+    frames = 1
+    if suffix == ".gif":
+        frames = max(len(_frame_cuts(r.strokes, st.rows_per_frame)) for r in recs)
+    check_picture(len(recs), st, f"output {str(p)!r}", frames)
     if suffix == ".svg":
         text = render_svg(recs[0], st) if len(recs) == 1 else render_svg_grid(recs, st)
         return fileio.write_text(p, text)
@@ -448,9 +470,11 @@ __all__ = [
     "RenderStyle",
     "Run",
     "check_output_path",
+    "check_picture",
     "gif_frames",
     "make_style",
     "pen_runs",
+    "picture_size",
     "render_gif",
     "render_grid",
     "render_png",

@@ -22,6 +22,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from vinci_cli import limits
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.strokes import FloatArray, polylines_to_stroke3
 
@@ -288,4 +289,7 @@ def seed_shape(name: str, size: float = DEFAULT_SIZE, points: int | None = None)
         raise InputError(f"seed shape size must be a positive number of pixels, got {size}")
     if points is not None and points < 2:
         raise InputError(f"seed shape points must be at least 2, got {points}")
+    limits.check("seed_size", size, "seed shape size")
+    if points is not None:
+        limits.check("sketch_rows", points, "seed shape points", what="points")
     return polylines_to_stroke3(_SHAPES[name][1](float(size), points))
