@@ -120,11 +120,19 @@ def read_bytes(path: Path, where: str, error: type[InputError] = InputError) -> 
     never ends) is refused as well. OSError is left to the caller.
     """
     limit = current().file_bytes
-    check("file_bytes", path.stat().st_size, where, error)
+    size = path.stat().st_size
+    check("file_bytes", size, where, error)
+    chunks: list[bytes] = []
+    got = 0
     with path.open("rb") as fh:
-        data = fh.read(limit + 1)
-    check("file_bytes", len(data), where, error)
-    return data
+        # read(n) reserves n bytes up front: ask for what stat saw, then small chunks.
+        while chunk := fh.read(min(limit + 1 - got, max(size + 1 - got, 2**16))):
+            chunks.append(chunk)
+            got += len(chunk)
+            if got > limit:
+                break
+    check("file_bytes", got, where, error)
+    return b"".join(chunks)
 
 
 _JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
