@@ -54,3 +54,12 @@ def _one_torch_thread():
 def _isolated_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
     """Every test gets its own empty model store, never the user's."""
     monkeypatch.setenv("VINCI_HOME", str(tmp_path_factory.mktemp("vinci_home")))
+
+
+@pytest.fixture(autouse=True)
+def _quiet_machine(monkeypatch: pytest.MonkeyPatch):
+    """The busy-CPU note of ``vinci train`` depends on the load average; tests that count
+    stderr lines must not see it because other jobs share the machine."""
+    from vinci_cli.rl import config
+
+    monkeypatch.setattr(config, "_busy", lambda: False)

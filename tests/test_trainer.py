@@ -308,6 +308,14 @@ def test_too_short_a_run_says_so() -> None:
     assert not resolve([]).notes()
 
 
+def test_every_core_on_a_busy_machine_says_so(monkeypatch) -> None:
+    from vinci_cli.rl import config as config_mod
+
+    monkeypatch.setattr(config_mod, "_busy", lambda: True)
+    assert any("--threads 1" in n for n in resolve([]).notes())
+    assert not resolve([flag_layer({"train": {"threads": 1}})]).notes()
+
+
 def test_noise_decays_to_the_final_sigma() -> None:
     from vinci_cli.rl.noise import noise_sigma_at as _noise_sigma
     from vinci_cli.rl.noise import noise_sigmas

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import tomllib
 import types
 import typing
@@ -59,8 +60,9 @@ class TrainConfig:
     """``auto``, ``cpu`` or ``cuda`` for the networks."""
     threads: int | None = None
     """torch CPU threads; None: torch's default, every core. Alone on this 2-core machine two
-    threads train 1.3× faster than one (docs/benchmarks.md); give 1 to each of several runs
-    at once, or they oversubscribe the cores and slow down many times over."""
+    threads train 1.3× faster than one (docs/benchmarks.md); beside other busy processes they
+    are 10× slower, so give 1 to each of several runs at once (``notes`` warns when the
+    machine is busy). A seeded run repeats exactly at the same thread count."""
     batch_size: int = 64
     """Minibatch of each gradient step (Lillicrap et al.: 64)."""
     buffer_size: int = 100_000
@@ -151,6 +153,10 @@ class RunConfig:
     def notes(self) -> list[str]:
         """One-line remarks on a valid but doubtful configuration (the CLI prints them)."""
         out = []
+        if self.train.threads is None and _busy():
+            out.append("other processes are keeping the CPU busy; with every core in use, "
+                       "training slows down many times over when they compete: give "
+                       "--threads 1 (or stop them)")
         steps = self.train.episodes * self.env.max_strokes
         if steps < self.train.learning_starts:
             out.append(f"this run is too short to learn: {self.train.episodes} episodes × "
@@ -161,6 +167,14 @@ class RunConfig:
 
 
 # ---------------------------------------------------------------- building and checking
+
+
+def _busy() -> bool:
+    """Whether the 1-minute load average already fills a core (POSIX only)."""
+    try:
+        return os.getloadavg()[0] >= 1.0
+    except (AttributeError, OSError):
+        return False
 
 
 def _all_keys() -> list[str]:

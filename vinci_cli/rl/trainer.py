@@ -381,8 +381,10 @@ def _train(config: RunConfig, run_dir: Path, env: Any, device: torch.device,
     else:
         _write_metrics(metrics_path, [])
         rewards = []
+    # the thread count changes float summation order, so a run records the one it used
     fileio.write_json(run_dir / "config.json", {**config.to_dict(), "obs_dim": obs_dim,
-                                                "device": str(device)})
+                                                "device": str(device),
+                                                "threads_used": torch.get_num_threads()})
 
     def state(episode: int) -> dict[str, Any]:
         return {"episode": episode, "total_steps": total_steps, "updates": agent.updates,
