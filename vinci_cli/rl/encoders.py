@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from vinci_cli._register import ENV_ID
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError
 from vinci_cli.model import store
 from vinci_cli.model.lstm import lstm_update
@@ -49,13 +50,13 @@ def frozen_encoder(model: Any) -> torch.nn.Module:
     encoder = getattr(model, "encoder", None)
     if encoder is None:
         raise InputError(
-            "vinci/Sketch-v0: the model has no encoder (decoder-only); the observation needs "
+            f"{ENV_ID}: the model has no encoder (decoder-only); the observation needs "
             "a conditional Sketch-RNN (or use encoder='none')"
         )
     for part in ("fw", "bw", "mu"):
         if not hasattr(encoder, part):
             raise InputError(
-                f"vinci/Sketch-v0: the model's encoder has no '{part}'; the env needs the "
+                f"{ENV_ID}: the model's encoder has no '{part}'; the env needs the "
                 "Sketch-RNN BiLSTM encoder (fw/bw cells and the mu projection)"
             )
     # a private CPU copy: the env never changes the caller's model (mode, grads, device)
@@ -239,6 +240,6 @@ def load_encoder_model(model: Any) -> Any:
         return store.load_model(spec)
     except (ModelNotFoundError, NotBuiltError) as exc:
         raise ModelNotFoundError(
-            f"vinci/Sketch-v0: the encoder model {spec!r} is not available: {exc} "
+            f"{ENV_ID}: the encoder model {spec!r} is not available: {exc} "
             "(the env takes model=a SketchRNN or a model name, or encoder='none')"
         ) from exc

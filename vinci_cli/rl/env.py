@@ -146,7 +146,7 @@ class SketchEnvConfig:
         unknown = sorted(set(kwargs) - known)
         if unknown:
             raise InputError(
-                f"vinci/Sketch-v0: unknown option {unknown[0]!r} "
+                f"{ENV_ID}: unknown option {unknown[0]!r} "
                 f"(valid: {', '.join(sorted(known))})"
             )
         return replace(self, **{k: v for k, v in kwargs.items() if v is not None})
@@ -225,7 +225,7 @@ class SketchEnv(gym.Env):
     ) -> None:
         super().__init__()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise InputError(f"vinci/Sketch-v0: render_mode {render_mode!r} (use 'rgb_array')")
+            raise InputError(f"{ENV_ID}: render_mode {render_mode!r} (use 'rgb_array')")
         self.render_mode = render_mode
         cfg = (config or SketchEnvConfig()).with_overrides(**options)
         self.config = cfg
@@ -290,7 +290,7 @@ class SketchEnv(gym.Env):
         seed_rows = _seed_rows(options.pop("seed_strokes", None))
         if options:
             raise InputError(
-                f"vinci/Sketch-v0 reset: unknown option(s) {', '.join(sorted(options))} "
+                f"{ENV_ID} reset: unknown option(s) {', '.join(sorted(options))} "
                 "(valid: seed_strokes)"
             )
         self.canvas.reset()
@@ -312,7 +312,7 @@ class SketchEnv(gym.Env):
             raise RuntimeError(f"{ENV_ID}: step() after the episode ended; call reset()")
         a = np.asarray(action, dtype=np.float32)
         if a.size != 5:
-            raise ValueError(f"vinci/Sketch-v0: action needs 5 values, got shape {a.shape}")
+            raise ValueError(f"{ENV_ID}: action needs 5 values, got shape {a.shape}")
         row = self._row(a.reshape(5))
         dx, dy, p1, _, p3 = row.tolist()
         terminated = p3 == 1.0
@@ -364,7 +364,7 @@ class SketchEnv(gym.Env):
         offsets, argmax the pen (ties go to the first), apply ``end_action``."""
         v0, v1, v2, v3, v4 = a.tolist()
         if not all(map(math.isfinite, (v0, v1, v2, v3, v4))):
-            raise ValueError("vinci/Sketch-v0: action holds NaN or infinite values")
+            raise ValueError(f"{ENV_ID}: action holds NaN or infinite values")
         cfg = self.config
         pen = 0 if v2 >= v3 and v2 >= v4 else (1 if v3 >= v4 else 2)
         if pen == 2 and (cfg.end_action == "never" or self._t < cfg.min_strokes):
@@ -418,7 +418,7 @@ def _seed_rows(seed: Any) -> NDArray[np.float32]:
             return stroke3_to_stroke5(as_stroke3(arr), end=False)
         rows = as_stroke5(arr)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"vinci/Sketch-v0 reset: options['seed_strokes']: {exc}") from exc
+        raise InputError(f"{ENV_ID} reset: options['seed_strokes']: {exc}") from exc
     pen = np.argmax(rows[:, 2:5], axis=1)
     ends = np.flatnonzero(pen == 2)
     n = int(ends[0]) if len(ends) else len(rows)  # the seed is a beginning, not an end
