@@ -394,3 +394,23 @@ def test_seed_shape_bounds_size_and_points() -> None:
             seed_shape("circle", **kwargs)
         _one_line(err.value, "seed shape", "over the limit")
     assert issubclass(DataFormatError, VinciError)
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["train", "--max-strokes", str(10**12), "--episodes", "1"], "VINCI_MAX_ROWS"),
+    (["train", "--episodes", str(10**12)], "VINCI_MAX_EPISODES"),
+    (["torrance", "--responses", str(10**9), "--model", "default"], "VINCI_MAX_RESPONSES"),
+])
+def test_run_sizes_are_bounded_before_allocating(tmp_path, args, needle) -> None:
+    """Strokes per episode (preallocated), episodes and responses: one line, exit 2,
+    nothing written (``--max-strokes 10**12`` was a MemoryError)."""
+    from typer.testing import CliRunner
+
+    from vinci_cli.cli import app
+
+    out = tmp_path / "out"
+    flag = ["--run-dir", str(out)] if args[0] == "train" else ["-o", str(out)]
+    res = CliRunner().invoke(app, [*args, *flag])
+    assert res.exit_code == 2, res.output
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not out.exists()

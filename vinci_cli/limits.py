@@ -49,6 +49,11 @@ class Limits:
     """Pixels of all the frames of an animated GIF together (frames are held until written)."""
     seed_size: float = 10_000.0
     """Pixels across a seed shape (``--size``); data offsets beyond 1e5 px are refused."""
+    episodes: int = 1_000_000
+    """Training episodes of one run (the paper's runs have 20 and 100; at ~4 s an episode a
+    million is six weeks of this machine)."""
+    responses: int = 1_000
+    """Responses per item and subject of a Torrance run (the battery asks for 4–8)."""
 
 
 ENV = {
@@ -60,12 +65,15 @@ ENV = {
     "picture_pixels": "VINCI_MAX_PIXELS",
     "gif_pixels": "VINCI_MAX_GIF_PIXELS",
     "seed_size": "VINCI_MAX_SEED_SIZE",
+    "episodes": "VINCI_MAX_EPISODES",
+    "responses": "VINCI_MAX_RESPONSES",
 }
 """The environment variable that sets each limit of :class:`Limits`."""
 
 _UNITS = {"file_bytes": "bytes", "npz_bytes": "bytes", "sketch_rows": "rows",
           "file_sketches": "sketches", "json_depth": "levels", "picture_pixels": "pixels",
-          "gif_pixels": "pixels", "seed_size": "pixels"}
+          "gif_pixels": "pixels", "seed_size": "pixels", "episodes": "episodes",
+          "responses": "responses"}
 
 
 def current() -> Limits:
@@ -96,6 +104,15 @@ def over(name: str, value: float, where: str, error: type[InputError] = InputErr
     what = what or _UNITS[name]
     return error(f"{where}: {_number(value)} {what} is over the limit of {_number(limit)} "
                  f"(raise it with {ENV[name]}=N)")
+
+
+def problem(name: str, value: float, what: str | None = None) -> str | None:
+    """The text of the error (without a location) when ``value`` exceeds limit ``name``."""
+    limit = getattr(current(), name)
+    if value <= limit:
+        return None
+    return (f"{_number(value)} {what or _UNITS[name]} is over the limit of {_number(limit)} "
+            f"(raise it with {ENV[name]}=N)")
 
 
 def _number(value: float) -> str:

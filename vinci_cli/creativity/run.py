@@ -23,7 +23,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 import vinci_cli  # the package itself, for __version__
-from vinci_cli import fileio, folders
+from vinci_cli import fileio, folders, limits
 from vinci_cli.creativity import report as report_mod
 from vinci_cli.creativity.bank import BATCH_SIZE, ClassBank, conditional_nll, step_nlls_many
 from vinci_cli.creativity.items import FORMS, Item
@@ -289,6 +289,7 @@ class BatteryConfig:
     def __post_init__(self) -> None:
         if self.responses < 1:
             raise InputError(f"--responses must be at least 1, got {self.responses}")
+        limits.check("responses", self.responses, f"--responses {self.responses}")
         if self.form.upper() not in FORMS:
             raise InputError(f"--form {self.form!r}: use A (parallel lines) or B (circles)")
         if self.max_len is not None and self.max_len < 1:

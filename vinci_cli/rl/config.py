@@ -98,6 +98,9 @@ class TrainConfig:
                 raise FieldError("train", name, f"must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise FieldError("train", "seed", f"must be >= 0, got {self.seed}")
+        too_many = limits.problem("episodes", self.episodes)
+        if too_many:
+            raise FieldError("train", "episodes", too_many)
         if self.learning_starts < 0:
             raise FieldError("train", "learning_starts",
                              f"must be >= 0, got {self.learning_starts}")

@@ -23,6 +23,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from vinci_cli import limits
 from vinci_cli._register import ENV_ID
 from vinci_cli.errors import FieldError, InputError
 from vinci_cli.rewards.registry import Reward, load_reward
@@ -139,6 +140,10 @@ class SketchEnvConfig:
         for name, ok, what in checks:
             if not ok:
                 raise FieldError("env", name, f"{what}, got {getattr(self, name)!r}")
+        # an episode's sketch is preallocated: bound it before anything is allocated
+        too_long = limits.problem("sketch_rows", self.max_strokes, "strokes")
+        if too_long:
+            raise FieldError("env", "max_strokes", too_long)
 
     def with_overrides(self, **kwargs: Any) -> SketchEnvConfig:
         """A copy with the given fields replaced (``None`` = keep)."""
