@@ -20,6 +20,7 @@ from vinci_cli import limits
 from vinci_cli.cli.common import console, err_console, is_tty, step_progress
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.formats import SketchRecord, read_seed_file
+from vinci_cli.sketch.plotter import PLOTTER_SUFFIXES, PlotStyle, make_plot_style
 from vinci_cli.sketch.render import (
     RenderStyle,
     check_output_path,
@@ -144,7 +145,8 @@ def register(app: typer.Typer) -> None:
         output: Annotated[
             Path,
             typer.Option("--output", "-o",
-                         help="Output file; its suffix picks the format: .svg, .png, .gif, .json.",
+                         help="Output file; its suffix picks the format: .svg, .png, .gif, .json, "
+                         "or .gcode/.hpgl for a pen plotter (docs/studio.md).",
                          show_default=False),
         ],
         seed_shape_name: Annotated[
@@ -230,6 +232,18 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--dots", help="Draw one-point strokes (taps) as dots; by "
                                "default they are pen-up moves and draw nothing.")
         ] = False,
+        paper: Annotated[
+            str | None, typer.Option("--paper", help="Plotter output: A3, A4, A5, A6, letter "
+                                     "(add -landscape) or WxHmm.", show_default="A4")
+        ] = None,
+        margin: Annotated[
+            float | None, typer.Option("--margin", help="Plotter output: margin in mm.",
+                                       show_default=str(PlotStyle.margin))
+        ] = None,
+        pen: Annotated[
+            str | None, typer.Option("--pen", help="Plotter output: pen lift by a 'z' axis "
+                                     "or a 'servo' (M3/M5 + dwell).", show_default="z")
+        ] = None,
     ) -> None:
         """Continue a seed with Sketch-RNN models or a trained agent and write the pictures."""
         check_output_path(output)
@@ -239,10 +253,16 @@ def register(app: typer.Typer) -> None:
                  "columns": columns, "color": color, "seed_color": seed_color,
                  "plain": plain or None, "dots": dots or None}
         st = make_style(**style)  # bad style options fail before any drawing
+        plotting = output.suffix.lower() in PLOTTER_SUFFIXES
+        if not plotting and (paper, margin, pen) != (None, None, None):
+            raise InputError("--paper, --margin and --pen go with a .gcode or .hpgl output")
+        plot = make_plot_style(paper, margin, pen) if plotting else None
+        if plotting and count != 1:
+            raise InputError(f"a plotter file holds one drawing; -n/--count {count} must be 1")
         limits.check("file_sketches", count, f"-n/--count {count}")
         if max_len is not None:
             limits.check("sketch_rows", max_len, f"--max-len {max_len}")
-        if output.suffix.lower() != ".json":
+        if output.suffix.lower() not in (".json", *PLOTTER_SUFFIXES):
             # The GIF's frames are only known once drawn: write_sketches checks them again.
             check_picture(count, st, f"--png-size {st.size} with -n {count}")
         seed = read_seed(seed_shape_name, seed_file, size, points)
@@ -250,4 +270,4 @@ def register(app: typer.Typer) -> None:
             raise InputError("--trust-run goes with --agent RUN_DIR")
         records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len,
                            trust=trust_run)
-        write(output, records, **style)
+        write(output, records, plot_style=plot, **style)

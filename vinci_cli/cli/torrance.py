@@ -11,6 +11,7 @@ import typer
 from vinci_cli.cli.common import console, err_console, is_tty, step_progress
 from vinci_cli.creativity.items import FORMS, battery, select_items
 from vinci_cli.creativity.measures import ScoringConfig, composite_reference
+from vinci_cli.errors import NotBuiltError
 
 # What --help shows for options whose default lives in a torch-backed module (bank, run,
 # subjects): importing those here would put torch on every `vinci` start. The defaults are
@@ -134,11 +135,19 @@ def register(app: typer.Typer) -> None:
         list_: Annotated[
             bool, typer.Option("--list", help="List the battery's items and exit.")
         ] = False,
+        people: Annotated[
+            Path | None,
+            typer.Option("--people", metavar="DB_OR_FILE", help="People who took the battery "
+                         "in `vinci studio` (not built yet: says so and stops)."),
+        ] = None,
     ) -> None:
         """Run the Torrance-style battery on models and agents and write a scored report.
 
         Composites are z-scores against the run's own subjects: compare subjects within a run.
         """
+        if people is not None:
+            raise NotBuiltError("--people: scoring people's studio sessions in the report is "
+                                "not built yet (docs/studio.md, 'Not built yet')")
         # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
         from vinci_cli import folders
         from vinci_cli.creativity import bank as classify

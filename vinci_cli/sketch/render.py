@@ -8,7 +8,8 @@ aspect ratio for a single SVG), leaving ``style.border`` pixels of blank margin.
 ``color`` on ``background``).
 
 :func:`write_sketches` picks the format from the suffix of the output path (``.svg``,
-``.png``, ``.gif``, ``.json``); several records make a grid (GIF: every cell animates at
+``.png``, ``.gif``, ``.json``; ``.gcode``/``.hpgl`` for pen plotters, one sketch each,
+:mod:`vinci_cli.sketch.plotter`); several records make a grid (GIF: every cell animates at
 once, one frame per stroke step of the longest sketch; JSON: a list). Every file is written
 atomically.
 """
@@ -29,9 +30,10 @@ from PIL import Image, ImageColor, ImageDraw, ImageFont
 from vinci_cli import fileio, limits
 from vinci_cli.errors import InputError
 from vinci_cli.sketch.formats import SketchRecord, write_sketches_json
+from vinci_cli.sketch.plotter import PLOTTER_SUFFIXES, PlotStyle, render_plot
 from vinci_cli.sketch.strokes import BBox, as_stroke3, bbox, points_bbox, to_absolute
 
-OUTPUT_SUFFIXES = (".svg", ".png", ".gif", ".json")
+OUTPUT_SUFFIXES = (".svg", ".png", ".gif", ".json", *PLOTTER_SUFFIXES)
 """The output formats :func:`write_sketches` knows, by file suffix."""
 
 
@@ -432,11 +434,12 @@ def _png_bytes(img: Image.Image) -> bytes:
 
 def write_sketches(path: str | Path,
                    records: Sequence[SketchRecord | Any] | SketchRecord | np.ndarray,
-                   **style: Any) -> Path:
+                   plot_style: PlotStyle | None = None, **style: Any) -> Path:
     """Write sketches to ``path`` in the format of its suffix (atomically); return the path.
 
     ``style`` holds :class:`RenderStyle` fields (``None`` keeps a default). One record gives
     a single picture; several a grid (SVG/PNG), a grid animation (GIF) or a list (JSON).
+    ``plot_style`` places a ``.gcode``/``.hpgl`` drawing on paper (default A4, ``z`` pen).
     """
     p = check_output_path(path)
     if isinstance(records, SketchRecord) or (isinstance(records, np.ndarray)
@@ -446,6 +449,13 @@ def write_sketches(path: str | Path,
     if not recs:
         raise InputError(f"output {str(p)!r}: no sketches to write")
     suffix = p.suffix.lower()
+    if suffix in PLOTTER_SUFFIXES:
+        if style and any(v is not None for v in style.values()):
+            make_style(**style)  # still reject unknown options
+        if len(recs) != 1:
+            raise InputError(f"output {str(p)!r}: a plotter file holds one drawing, got "
+                             f"{len(recs)} (use -n 1)")
+        return fileio.write_text(p, render_plot(suffix, recs[0].strokes, plot_style, p.name))
     if suffix == ".json":
         if style and any(v is not None for v in style.values()):
             make_style(**style)  # still reject unknown options

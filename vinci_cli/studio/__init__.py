@@ -1,0 +1,1 @@
+"""Vinci studio: draw together with Vinci in a browser; every stroke kept in SQLite."""

@@ -1,0 +1,322 @@
+"""The studio's web app (FastAPI): the page, the JSON API, the exports.
+
+Every request body is a pydantic model; bad input is a 4xx JSON ``{"error", "field"}`` and
+changes nothing. Model inference runs in a worker thread (never on the event loop), and the
+continuations of one session are serialised by a per-session lock. With a ``token`` every
+request must carry it (``?token=``, the ``X-Vinci-Token`` header or the cookie the page
+gets on its first visit), as Jupyter does.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import secrets
+import threading
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from vinci_cli import limits
+from vinci_cli.creativity.items import find_item
+from vinci_cli.errors import InputError, VinciError, one_line
+from vinci_cli.model import store as model_store
+from vinci_cli.model.sampling import sample
+from vinci_cli.seeding import make_rng, torch_generator
+from vinci_cli.sketch.formats import MAX_OFFSET, SketchRecord
+from vinci_cli.sketch.plotter import make_plot_style, render_gcode, render_hpgl
+from vinci_cli.sketch.render import make_style, render_png, render_svg
+from vinci_cli.studio.store import SessionNotFound, Store, export_record
+
+STATIC = resources.files("vinci_cli.studio") / "static"
+MAX_BODY = 1 << 20
+"""Bytes of a request body (a stroke batch of ~20,000 rows fits)."""
+CONTEXT_ROWS = 250
+"""The last rows of a drawing that the model reads before it continues."""
+DEFAULT_MAX_ROWS = 30
+TOKEN_COOKIE = "vinci_token"
+
+Offset = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_OFFSET, le=MAX_OFFSET)]
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+class NewSession(_Body):
+    participant: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,40}$")
+    mode: Literal["free", "torrance"] = "free"
+    item: str | None = Field(None, max_length=80)
+
+
+class Strokes(_Body):
+    strokes: list[tuple[Offset, Offset, Literal[0, 1]]] = Field(min_length=1)
+
+    @field_validator("strokes")
+    @classmethod
+    def _bounded(cls, v: list[Any]) -> list[Any]:
+        bad = limits.over("sketch_rows", len(v), "strokes", what="rows")
+        if bad is not None:
+            raise ValueError(str(bad))
+        return v
+
+
+class Continue(_Body):
+    model: str = Field("default", min_length=1, max_length=80)
+    class_: str | None = Field(None, alias="class", max_length=80)
+    temperature: float = Field(0.5, gt=0, le=2, allow_inf_nan=False)
+    max_rows: int = Field(DEFAULT_MAX_ROWS, ge=1, le=500)
+    seed: int | None = Field(None, ge=0, le=2**63 - 1)
+
+
+class ApiError(Exception):
+    """A 4xx answer naming the field at fault."""
+
+    def __init__(self, status: int, field: str, message: str) -> None:
+        super().__init__(message)
+        self.status, self.field, self.message = status, field, one_line(message)
+
+
+def _error(status: int, field: str | None, message: str) -> JSONResponse:
+    return JSONResponse({"error": one_line(message), "field": field}, status_code=status)
+
+
+class Models:
+    """Loaded models by name (store names and ``default`` only: a web client never names a
+    file path), loaded once each, in the worker thread that first needs them."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._loaded: dict[str, Any] = {}
+
+    def get(self, name: str) -> Any:
+        if name != "default":
+            try:
+                model_store.check_name(name)
+            except VinciError as exc:
+                raise ApiError(422, "model", str(exc)) from None
+        with self._lock:
+            if name not in self._loaded:
+                try:
+                    self._loaded[name] = model_store.load_model(name)
+                except VinciError as exc:
+                    raise ApiError(422, "model", str(exc)) from None
+            return self._loaded[name]
+
+
+def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray:
+    """Vinci's new rows after ``strokes`` (runs in a worker thread)."""
+    model = models.get(body.model)
+    if body.class_ is not None:
+        # Today's Sketch-RNN models are one class each: the class is the model's name.
+        raise ApiError(422, "class", f"model {body.model!r} is not class-conditional; pick "
+                       "a class by its model (the 'model' field, e.g. a store name)")
+    context = strokes[-CONTEXT_ROWS:]
+    if len(context) and context[-1, 2] < 0.5:
+        context = context.copy()
+        context[-1, 2] = 1.0
+    seed = int(make_rng(body.seed).integers(0, 2**31 - 1))
+    out = sample(model, 1, seed_strokes=context, temperature=body.temperature,
+                 max_len=body.max_rows, generator=torch_generator(seed))[0]
+    new = np.array(out[len(context):], dtype=np.float32).reshape(-1, 3)
+    if len(new):
+        new[:, 2] = (new[:, 2] > 0.5).astype(np.float32)
+        new[-1, 2] = 1.0  # Vinci's turn ends with its pen lifted
+    return new
+
+
+def create_app(db: str | Path, token: str | None = None) -> FastAPI:
+    """The studio app on the database ``db``; ``token`` (when given) guards every request."""
+    app = FastAPI(title="Vinci studio", docs_url=None, redoc_url=None, openapi_url=None)
+    app.state.store = Store(db)
+    app.state.models = Models()
+    locks: dict[str, asyncio.Lock] = {}
+
+    def lock_of(sid: str) -> asyncio.Lock:
+        return locks.setdefault(sid, asyncio.Lock())
+
+    @app.middleware("http")
+    async def guard(request: Request, call_next: Any) -> Response:
+        if token is not None:
+            given = (request.query_params.get("token") or request.headers.get("x-vinci-token")
+                     or request.cookies.get(TOKEN_COOKIE) or "")
+            if not secrets.compare_digest(given.encode(), token.encode()):
+                return _error(401, "token", "this studio needs the token printed in its "
+                              "start-up URL (?token=...)")
+        size = request.headers.get("content-length")
+        if size is not None and (not size.isdigit() or int(size) > MAX_BODY):
+            return _error(413, "body", f"request body over the limit of {MAX_BODY} bytes")
+        if request.method in ("POST", "PUT", "PATCH"):
+            got = 0
+            chunks = []
+            async for chunk in request.stream():
+                got += len(chunk)
+                if got > MAX_BODY:
+                    return _error(413, "body", f"request body over the limit of {MAX_BODY} "
+                                  "bytes")
+                chunks.append(chunk)
+            body = b"".join(chunks)
+            depth = limits.over("json_depth", limits.json_depth(body), "body",
+                                what="levels of nesting")
+            if depth is not None:
+                return _error(422, "body", str(depth))
+
+            async def receive() -> dict[str, Any]:
+                return {"type": "http.request", "body": body, "more_body": False}
+
+            request = Request(request.scope, receive)
+        response = await call_next(request)
+        if token is not None and request.query_params.get("token") == token:
+            response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
+        return response
+
+    @app.exception_handler(RequestValidationError)
+    async def bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+        err = exc.errors()[0] if exc.errors() else {"loc": (), "msg": "invalid request"}
+        loc = [str(p) for p in err.get("loc", ()) if p != "body"]
+        field = ".".join(loc) or "body"
+        if err.get("type") == "json_invalid":
+            field = "body"
+        msg = str(err.get("msg", "invalid"))
+        return _error(422, field, f"{field}: {msg}")
+
+    @app.exception_handler(ApiError)
+    async def api_error(request: Request, exc: ApiError) -> JSONResponse:
+        return _error(exc.status, exc.field, exc.message)
+
+    @app.exception_handler(SessionNotFound)
+    async def not_found(request: Request, exc: SessionNotFound) -> JSONResponse:
+        return _error(404, "id", str(exc))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        return _error(exc.status_code, "path" if exc.status_code == 404 else None,
+                      str(exc.detail))
+
+    st: Store = app.state.store
+
+    async def _room(sid: str, more: int, field: str) -> None:
+        have = (await asyncio.to_thread(st.session, sid)).rows
+        bad = limits.over("sketch_rows", have + more, f"{field}: session {sid} with {have} rows "
+                          f"plus {more}", what="rows")
+        if bad is not None:
+            raise ApiError(422, field, str(bad))
+
+    @app.get("/api/health")
+    async def health() -> dict[str, str]:
+        return {"status": "ok"}
+
+    @app.post("/api/sessions")
+    async def new_session(body: NewSession) -> dict[str, Any]:
+        if body.mode == "torrance":
+            if body.item is None:
+                raise ApiError(422, "item", "item: a torrance session names its item")
+            try:
+                find_item(body.item)
+            except VinciError as exc:
+                raise ApiError(422, "item", f"item: {exc}") from None
+        s = await asyncio.to_thread(st.create_session, body.participant, body.mode, body.item)
+        return {"id": s.id, "participant": s.participant}
+
+    @app.get("/api/sessions")
+    async def list_sessions() -> dict[str, Any]:
+        rows = await asyncio.to_thread(st.sessions)
+        return {"sessions": [{"id": s.id, "participant": s.participant, "created": s.created,
+                              "mode": s.mode, "item": s.item, "rows": s.rows} for s in rows]}
+
+    @app.get("/api/sessions/{sid}")
+    async def get_session(sid: str) -> dict[str, Any]:
+        d = await asyncio.to_thread(st.drawing, sid)
+        return {"id": sid, "participant": d.session.participant, "mode": d.session.mode,
+                "item": d.session.item, "created": d.session.created,
+                "strokes": d.strokes.tolist(), "by": d.by, "source": d.source}
+
+    @app.post("/api/sessions/{sid}/strokes")
+    async def add_strokes(sid: str, body: Strokes) -> dict[str, int]:
+        async with lock_of(sid):
+            await _room(sid, len(body.strokes), "strokes")
+            n = await asyncio.to_thread(st.append, sid, body.strokes, "person")
+        return {"rows": n}
+
+    @app.post("/api/sessions/{sid}/undo")
+    async def undo(sid: str) -> dict[str, int]:
+        async with lock_of(sid):
+            return {"rows": await asyncio.to_thread(st.undo, sid)}
+
+    @app.post("/api/sessions/{sid}/clear")
+    async def clear(sid: str) -> dict[str, int]:
+        async with lock_of(sid):
+            return {"rows": await asyncio.to_thread(st.undo, sid, True)}
+
+    @app.post("/api/sessions/{sid}/continue")
+    async def continue_(sid: str, body: Continue) -> dict[str, Any]:
+        async with lock_of(sid):
+            await _room(sid, body.max_rows, "max_rows")
+            d = await asyncio.to_thread(st.drawing, sid)
+            new = await asyncio.to_thread(_continue, app.state.models, d.strokes, body)
+            source = f"{body.model}@{body.temperature:g}"
+            n = d.session.rows
+            if len(new):
+                n = await asyncio.to_thread(st.append, sid, new, "vinci", source)
+        return {"strokes": new.tolist(), "rows": n, "source": source}
+
+    @app.get("/api/sessions/{sid}/export.{fmt}")
+    async def export(sid: str, fmt: str, paper: str = "A4", pen: str = "z") -> Response:
+        d = await asyncio.to_thread(st.drawing, sid)
+        name = f"vinci-{sid}.{fmt}"
+        head = {"Content-Disposition": f'attachment; filename="{name}"'}
+        if fmt == "json":
+            return JSONResponse(export_record(d), headers=head)
+        if not len(d.strokes):
+            raise ApiError(409, "id", f"session {sid!r} has nothing drawn to export yet")
+        if fmt in ("gcode", "hpgl"):
+            try:
+                style = make_plot_style(paper, None, pen)
+            except InputError as exc:
+                raise ApiError(422, "paper" if "paper" in str(exc) else "pen", str(exc)) from None
+            text = (render_gcode(d.strokes, style, name) if fmt == "gcode"
+                    else render_hpgl(d.strokes, style))
+            return Response(text, media_type="text/plain", headers=head)
+        rec = SketchRecord(d.strokes, 0, {})
+        if fmt == "svg":
+            return Response(render_svg(rec, make_style(plain=True)), media_type="image/svg+xml",
+                            headers=head)
+        if fmt == "png":
+            png = await asyncio.to_thread(_png, rec)
+            return Response(png, media_type="image/png", headers=head)
+        raise ApiError(404, "format", f"format {fmt!r}: use svg, png, json, gcode or hpgl")
+
+    @app.get("/")
+    async def page() -> Response:
+        return FileResponse(str(STATIC / "index.html"), media_type="text/html")
+
+    @app.get("/static/{name}")
+    async def static(name: str) -> Response:
+        kinds = {".js": "text/javascript", ".css": "text/css"}
+        path = STATIC / name
+        suffix = Path(name).suffix
+        if "/" in name or suffix not in kinds or not path.is_file():
+            raise ApiError(404, "path", f"no static file {name!r}")
+        return FileResponse(str(path), media_type=kinds[suffix])
+
+    return app
+
+
+def _png(rec: SketchRecord) -> bytes:
+    buf = io.BytesIO()
+    render_png(rec, make_style(plain=True, size=512)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def startup_token() -> str:
+    return secrets.token_urlsafe(24)
+
+
+__all__ = ["MAX_BODY", "Continue", "NewSession", "Strokes", "create_app", "startup_token"]
