@@ -132,6 +132,75 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray
     return new
 
 
+class _Guard:
+    """ASGI middleware: the token (when set), then the body limits, before any route runs."""
+
+    def __init__(self, app: Any, token: str | None) -> None:
+        self.app, self.token = app, token
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        request = Request(scope)
+        fresh = False
+        if self.token is not None:
+            query = request.query_params.get("token")
+            given = (query or request.headers.get("x-vinci-token")
+                     or request.cookies.get(TOKEN_COOKIE) or "")
+            if not secrets.compare_digest(given.encode(), self.token.encode()):
+                await _error(401, "token", "this studio needs the token printed in its "
+                             "start-up URL (?token=...)")(scope, receive, send)
+                return
+            fresh = query is not None
+        size = request.headers.get("content-length")
+        if size is not None and (not size.isdigit() or int(size) > MAX_BODY):
+            await _error(413, "body", f"request body over the limit of {MAX_BODY} bytes"
+                         )(scope, receive, send)
+            return
+        if scope["method"] in ("POST", "PUT", "PATCH"):
+            chunks, got, more = [], 0, True
+            while more:
+                message = await receive()
+                if message["type"] != "http.request":
+                    return  # the client went away
+                chunk = message.get("body", b"")
+                got += len(chunk)
+                if got > MAX_BODY:
+                    await _error(413, "body", f"request body over the limit of {MAX_BODY} "
+                                 "bytes")(scope, receive, send)
+                    return
+                chunks.append(chunk)
+                more = message.get("more_body", False)
+            body = b"".join(chunks)
+            deep = limits.over("json_depth", limits.json_depth(body), "body",
+                               what="levels of nesting")
+            if deep is not None:
+                await _error(422, "body", str(deep))(scope, receive, send)
+                return
+            sent = False
+
+            async def receive() -> dict[str, Any]:
+                nonlocal sent
+                if sent:
+                    return {"type": "http.disconnect"}
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+
+        if fresh:
+            cookie = f"{TOKEN_COOKIE}={self.token}; HttpOnly; SameSite=Strict; Path=/"
+            inner_send = send
+
+            async def send(message: dict[str, Any]) -> None:
+                if message["type"] == "http.response.start":
+                    message.setdefault("headers", [])
+                    message["headers"] = [*message["headers"],
+                                          (b"set-cookie", cookie.encode())]
+                await inner_send(message)
+
+        await self.app(scope, receive, send)
+
+
 def create_app(db: str | Path, token: str | None = None) -> FastAPI:
     """The studio app on the database ``db``; ``token`` (when given) guards every request."""
     app = FastAPI(title="Vinci studio", docs_url=None, redoc_url=None, openapi_url=None)
@@ -142,40 +211,7 @@ def create_app(db: str | Path, token: str | None = None) -> FastAPI:
     def lock_of(sid: str) -> asyncio.Lock:
         return locks.setdefault(sid, asyncio.Lock())
 
-    @app.middleware("http")
-    async def guard(request: Request, call_next: Any) -> Response:
-        if token is not None:
-            given = (request.query_params.get("token") or request.headers.get("x-vinci-token")
-                     or request.cookies.get(TOKEN_COOKIE) or "")
-            if not secrets.compare_digest(given.encode(), token.encode()):
-                return _error(401, "token", "this studio needs the token printed in its "
-                              "start-up URL (?token=...)")
-        size = request.headers.get("content-length")
-        if size is not None and (not size.isdigit() or int(size) > MAX_BODY):
-            return _error(413, "body", f"request body over the limit of {MAX_BODY} bytes")
-        if request.method in ("POST", "PUT", "PATCH"):
-            got = 0
-            chunks = []
-            async for chunk in request.stream():
-                got += len(chunk)
-                if got > MAX_BODY:
-                    return _error(413, "body", f"request body over the limit of {MAX_BODY} "
-                                  "bytes")
-                chunks.append(chunk)
-            body = b"".join(chunks)
-            depth = limits.over("json_depth", limits.json_depth(body), "body",
-                                what="levels of nesting")
-            if depth is not None:
-                return _error(422, "body", str(depth))
-
-            async def receive() -> dict[str, Any]:
-                return {"type": "http.request", "body": body, "more_body": False}
-
-            request = Request(request.scope, receive)
-        response = await call_next(request)
-        if token is not None and request.query_params.get("token") == token:
-            response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
-        return response
+    app.add_middleware(_Guard, token=token)
 
     @app.exception_handler(RequestValidationError)
     async def bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:

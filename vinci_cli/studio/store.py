@@ -96,7 +96,8 @@ class Store:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             with self._tx() as db:
-                db.executescript(_SCHEMA)
+                for statement in filter(str.strip, _SCHEMA.split(";")):
+                    db.execute(statement)
                 row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
                 if row is None:
                     db.execute("INSERT INTO meta VALUES ('schema_version', ?)",

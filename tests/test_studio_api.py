@@ -1,0 +1,241 @@
+"""The studio's JSON API through an ASGI test client: every endpoint and bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+
+import pytest
+
+pytest.importorskip("fastapi")
+pytest.importorskip("httpx")
+
+from fastapi.testclient import TestClient  # noqa: E402
+
+from vinci_cli.model import store as model_store  # noqa: E402
+from vinci_cli.studio.server import MAX_BODY, create_app  # noqa: E402
+from vinci_cli.studio.store import SCHEMA_VERSION, Store  # noqa: E402
+
+needs_default = pytest.mark.skipif(not model_store.default_available(),
+                                   reason="this build has no embedded default model")
+STROKE = [[100, 100, 0], [10, 0, 0], [10, 5, 0], [0, 10, 1]]
+
+
+@pytest.fixture
+def db(tmp_path):
+    return tmp_path / "studio.sqlite"
+
+
+@pytest.fixture
+def client(db):
+    with TestClient(create_app(db)) as c:
+        yield c
+
+
+def new(client, **body):
+    r = client.post("/api/sessions", json=body)
+    assert r.status_code == 200, r.text
+    return r.json()["id"]
+
+
+def bad(r, status, field):
+    assert r.status_code == status, r.text
+    body = r.json()
+    assert body["field"] == field, body
+    assert "\n" not in body["error"] and body["error"]
+    return body["error"]
+
+
+def test_health(client):
+    r = client.get("/api/health")
+    assert r.status_code == 200 and r.json() == {"status": "ok"}
+
+
+def test_session_strokes_and_drawing_round_trip(client):
+    sid = new(client, participant="kid-07")
+    r = client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    assert r.json() == {"rows": 4}
+    r = client.post(f"/api/sessions/{sid}/strokes", json={"strokes": [[5, 5, 0], [3, 3, 1]]})
+    assert r.json() == {"rows": 6}
+    d = client.get(f"/api/sessions/{sid}").json()
+    assert d["participant"] == "kid-07" and d["mode"] == "free"
+    assert d["strokes"] == [[float(v) for v in row] for row in STROKE + [[5, 5, 0], [3, 3, 1]]]
+    assert d["by"] == ["person"] * 6
+    listed = client.get("/api/sessions").json()["sessions"]
+    assert [(s["id"], s["rows"]) for s in listed] == [(sid, 6)]
+
+
+def test_participant_is_pseudonymous_by_default(client):
+    sid = new(client)
+    d = client.get(f"/api/sessions/{sid}").json()
+    assert re.fullmatch(r"p-[0-9a-f]{8}", d["participant"])
+
+
+def test_undo_and_clear_keep_the_rows_in_the_database(client, db):
+    sid = new(client)
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": [[5, 5, 0], [3, 3, 1]]})
+    assert client.post(f"/api/sessions/{sid}/undo").json() == {"rows": 4}
+    assert client.get(f"/api/sessions/{sid}").json()["strokes"][-1] == [0.0, 10.0, 1.0]
+    assert client.post(f"/api/sessions/{sid}/clear").json() == {"rows": 0}
+    with sqlite3.connect(db) as con:
+        assert con.execute("SELECT count(*), sum(undone) FROM rows").fetchone() == (6, 6)
+
+
+@needs_default
+def test_continue_appends_vinci_rows_reproducibly(client):
+    sid = new(client)
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    r = client.post(f"/api/sessions/{sid}/continue", json={"max_rows": 12, "seed": 3})
+    assert r.status_code == 200, r.text
+    got = r.json()
+    assert 1 <= len(got["strokes"]) <= 12 and got["rows"] == 4 + len(got["strokes"])
+    assert got["strokes"][-1][2] == 1  # Vinci's turn ends with the pen up
+    d = client.get(f"/api/sessions/{sid}").json()
+    assert d["by"] == ["person"] * 4 + ["vinci"] * len(got["strokes"])
+    assert d["source"][-1] == "default@0.5"
+    # same drawing, same seed → same rows
+    other = new(client)
+    client.post(f"/api/sessions/{other}/strokes", json={"strokes": STROKE})
+    again = client.post(f"/api/sessions/{other}/continue", json={"max_rows": 12, "seed": 3})
+    assert again.json()["strokes"] == got["strokes"]
+
+
+@needs_default
+def test_continue_on_an_empty_drawing(client):
+    sid = new(client)
+    r = client.post(f"/api/sessions/{sid}/continue", json={"max_rows": 5, "seed": 1})
+    assert r.status_code == 200, r.text
+
+
+@pytest.mark.parametrize("body, field", [
+    ({"class": "cat"}, "class"),
+    ({"model": "no-such-model"}, "model"),
+    ({"model": "../etc/passwd"}, "model"),
+    ({"temperature": 0}, "temperature"),
+    ({"temperature": "hot"}, "temperature"),
+    ({"max_rows": 0}, "max_rows"),
+    ({"max_rows": 10**6}, "max_rows"),
+    ({"seed": -1}, "seed"),
+    ({"colour": "red"}, "colour"),
+])
+def test_bad_continue_names_the_field_and_changes_nothing(client, body, field):
+    sid = new(client)
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    bad(client.post(f"/api/sessions/{sid}/continue", json=body), 422, field)
+    assert client.get(f"/api/sessions/{sid}").json()["by"] == ["person"] * 4
+
+
+@pytest.mark.parametrize("payload, field", [
+    ('{"strokes": [[1, 2, 0]', "body"),  # malformed JSON
+    ('{"strokes": [[NaN, 2, 0]]}', "strokes.0.0"),
+    ('{"strokes": [[1, Infinity, 0]]}', "strokes.0.1"),
+    ('{"strokes": [[1e9, 2, 0]]}', "strokes.0.0"),
+    ('{"strokes": [[1, 2, 7]]}', "strokes.0.2"),
+    ('{"strokes": [[1, 2]]}', "strokes.0.2"),  # the lift is missing
+    ('{"strokes": []}', "strokes"),
+    ('{"strokes": "abc"}', "strokes"),
+    ('{}', "strokes"),
+    ('[' * 100 + ']' * 100, "body"),
+])
+def test_bad_strokes_are_refused_and_change_nothing(client, payload, field):
+    sid = new(client)
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    r = client.post(f"/api/sessions/{sid}/strokes", content=payload,
+                    headers={"Content-Type": "application/json"})
+    bad(r, 422, field)
+    assert len(client.get(f"/api/sessions/{sid}").json()["strokes"]) == 4
+    assert client.get("/api/health").json() == {"status": "ok"}
+
+
+def test_too_many_rows_and_a_body_over_the_limit(client, monkeypatch):
+    sid = new(client)
+    monkeypatch.setenv("VINCI_MAX_ROWS", "5")
+    bad(client.post(f"/api/sessions/{sid}/strokes", json={"strokes": [[1, 1, 0]] * 6}),
+        422, "strokes")
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    bad(client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE}), 422, "strokes")
+    big = json.dumps({"strokes": [[1, 1, 0]] * (MAX_BODY // 8)})
+    bad(client.post(f"/api/sessions/{sid}/strokes", content=big,
+                    headers={"Content-Type": "application/json"}), 413, "body")
+    assert len(client.get(f"/api/sessions/{sid}").json()["strokes"]) == 4
+
+
+def test_unknown_session_and_bad_new_session(client):
+    bad(client.get("/api/sessions/nope"), 404, "id")
+    bad(client.post("/api/sessions/nope/strokes", json={"strokes": STROKE}), 404, "id")
+    bad(client.post("/api/sessions/nope/continue", json={}), 404, "id")
+    bad(client.get("/api/sessions/nope/export.svg"), 404, "id")
+    bad(client.post("/api/sessions", json={"participant": "Jane Doe"}), 422, "participant")
+    bad(client.post("/api/sessions", json={"mode": "battle"}), 422, "mode")
+    bad(client.post("/api/sessions", json={"mode": "torrance"}), 422, "item")
+    bad(client.post("/api/sessions", json={"mode": "torrance", "item": "nope"}), 422, "item")
+    assert client.get("/api/sessions").json() == {"sessions": []}
+
+
+def test_torrance_session_names_its_item(client):
+    sid = new(client, mode="torrance", item="construction")
+    d = client.get(f"/api/sessions/{sid}").json()
+    assert (d["mode"], d["item"]) == ("torrance", "construction")
+
+
+def test_exports(client):
+    sid = new(client)
+    bad(client.get(f"/api/sessions/{sid}/export.svg"), 409, "id")
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    svg = client.get(f"/api/sessions/{sid}/export.svg")
+    assert svg.status_code == 200 and svg.text.lstrip().startswith("<")
+    png = client.get(f"/api/sessions/{sid}/export.png")
+    assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    rec = client.get(f"/api/sessions/{sid}/export.json").json()
+    assert rec["by"] == ["person"] and rec["drawing"][0][0] == [100.0, 110.0, 120.0, 120.0]
+    gcode = client.get(f"/api/sessions/{sid}/export.gcode?paper=A5&pen=servo").text
+    assert "M3 S1000" in gcode and "paper A5 148 x 210 mm" in gcode
+    assert client.get(f"/api/sessions/{sid}/export.hpgl").text.startswith("IN;")
+    bad(client.get(f"/api/sessions/{sid}/export.gcode?paper=B9"), 422, "paper")
+    bad(client.get(f"/api/sessions/{sid}/export.docx"), 404, "format")
+
+
+def test_page_and_static_files_are_served_by_the_package(client):
+    page = client.get("/")
+    assert page.status_code == 200 and "<canvas" in page.text
+    assert "http" not in re.sub(r"<!doctype[^>]*>", "", page.text)  # nothing from a CDN
+    js = client.get("/static/app.js")
+    assert js.status_code == 200 and "pointerdown" in js.text
+    assert "touch-action: none" in client.get("/static/app.css").text
+    bad(client.get("/static/../server.py"), 404, "path")
+    bad(client.get("/static/nope.js"), 404, "path")
+
+
+def test_token_guards_every_request(db):
+    token = "t" * 32
+    with TestClient(create_app(db, token)) as c:
+        bad(c.get("/api/health"), 401, "token")
+        bad(c.get("/"), 401, "token")
+        bad(c.get("/api/health", headers={"X-Vinci-Token": "wrong"}), 401, "token")
+        assert c.get("/api/health", headers={"X-Vinci-Token": token}).status_code == 200
+        first = c.get(f"/?token={token}")
+        assert first.status_code == 200 and "vinci_token" in first.headers["set-cookie"]
+        assert c.get("/api/health").status_code == 200  # the cookie now
+
+
+def test_store_is_wal_and_versioned(db):
+    Store(db)
+    with sqlite3.connect(db) as con:
+        assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert con.execute("SELECT value FROM meta").fetchone()[0] == str(SCHEMA_VERSION)
+        con.execute("UPDATE meta SET value='99'")
+    from vinci_cli.errors import DataFormatError
+
+    with pytest.raises(DataFormatError, match="newer"):
+        Store(db)
+
+
+def test_not_a_database(tmp_path):
+    from vinci_cli.errors import DataFormatError
+
+    p = tmp_path / "x.sqlite"
+    p.write_bytes(b"hello, this is not sqlite" * 100)
+    with pytest.raises(DataFormatError, match="not a studio database"):
+        Store(p)
