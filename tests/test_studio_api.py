@@ -11,11 +11,11 @@ import pytest
 pytest.importorskip("fastapi")
 pytest.importorskip("httpx")
 
-from fastapi.testclient import TestClient  # noqa: E402
+from fastapi.testclient import TestClient
 
-from vinci_cli.model import store as model_store  # noqa: E402
-from vinci_cli.studio.server import MAX_BODY, create_app  # noqa: E402
-from vinci_cli.studio.store import SCHEMA_VERSION, Store  # noqa: E402
+from vinci_cli.model import store as model_store
+from vinci_cli.studio.server import MAX_BODY, create_app
+from vinci_cli.studio.store import SCHEMA_VERSION, Store
 
 needs_default = pytest.mark.skipif(not model_store.default_available(),
                                    reason="this build has no embedded default model")
@@ -60,7 +60,7 @@ def test_session_strokes_and_drawing_round_trip(client):
     assert r.json() == {"rows": 6}
     d = client.get(f"/api/sessions/{sid}").json()
     assert d["participant"] == "kid-07" and d["mode"] == "free"
-    assert d["strokes"] == [[float(v) for v in row] for row in STROKE + [[5, 5, 0], [3, 3, 1]]]
+    assert d["strokes"] == [[float(v) for v in row] for row in [*STROKE, [5, 5, 0], [3, 3, 1]]]
     assert d["by"] == ["person"] * 6
     listed = client.get("/api/sessions").json()["sessions"]
     assert [(s["id"], s["rows"]) for s in listed] == [(sid, 6)]
