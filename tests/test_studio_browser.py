@@ -1,0 +1,121 @@
+"""The studio page in headless Chromium: draw with pointer events, Vinci's turn, the gallery.
+
+Set ``VINCI_SHOTS_DIR`` to keep the screenshots (docs/img/studio-*.png were made so).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.test_report_browser import CHROMEDRIVER, CHROMIUM, FLAGS, HAVE_BROWSER
+from vinci_cli.model import store as model_store
+
+pytest.importorskip("uvicorn")
+from tests.test_studio_restart import free_port, start  # noqa: E402
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not HAVE_BROWSER, reason="needs Debian's chromium and chromium-driver"),
+    pytest.mark.skipif(not model_store.default_available(),
+                       reason="Vinci's turn needs the embedded default model"),
+]
+
+INK = """
+const c = document.getElementById('canvas').getContext('2d');
+const d = c.getImageData(0, 0, 800, 600).data;
+let person = 0, vinci = 0;
+for (let i = 0; i < d.length; i += 4) {
+  if (d[i + 3] < 128) continue;
+  if (d[i] > 150 && d[i + 1] < 90) vinci++; else if (d[i] < 60) person++;
+}
+return [person, vinci];
+"""
+
+
+@pytest.fixture
+def studio(tmp_path):
+    port = free_port()
+    proc = start(tmp_path / "studio.sqlite", port)
+    try:
+        yield f"http://127.0.0.1:{port}/"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+
+
+@pytest.fixture
+def driver():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    profile = tempfile.mkdtemp(prefix="vinci-chromium-")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(CHROMIUM)
+    for flag in FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--user-data-dir={profile}")
+    opts.add_argument("--window-size=1200,900")
+    drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
+    try:
+        yield drv
+    finally:
+        drv.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def _wait(fn, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = fn()
+        if got:
+            return got
+        time.sleep(0.1)
+    raise AssertionError("timed out waiting")
+
+
+def test_draw_vinci_turn_reload_gallery(studio, driver, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    shots = Path(os.environ.get("VINCI_SHOTS_DIR", tmp_path))
+    driver.get(studio)
+    canvas = driver.find_element(By.ID, "canvas")
+    assert canvas.value_of_css_property("touch-action") == "none"
+    assert driver.execute_script(INK) == [0, 0]
+    # a zig-zag stroke with the mouse: pointerdown, pointermoves, pointerup
+    chain = ActionChains(driver, duration=10).move_to_element_with_offset(canvas, -200, -60)
+    chain.click_and_hold()
+    for dx, dy in ((40, 50), (40, -50), (40, 50), (40, -50), (40, 50)):
+        chain.move_by_offset(dx, dy)
+    chain.release().perform()
+    status = driver.find_element(By.ID, "status")
+    _wait(lambda: "saved" in status.text)
+    person, vinci = driver.execute_script(INK)
+    assert person > 200 and vinci == 0
+    rows = int(status.text.split("·")[1].split()[0])
+    assert rows >= 5
+    driver.find_element(By.ID, "turn").click()
+    _wait(lambda: "Vinci drew" in status.text)
+    person2, vinci = driver.execute_script(INK)
+    assert vinci > 50, "Vinci's strokes are not on the canvas in Vinci's colour"
+    driver.save_screenshot(str(shots / "studio-turn.png"))
+    sid = driver.execute_script("return sessionId")
+    assert sid and f"#session={sid}" in driver.current_url
+
+    driver.get(studio)  # a fresh page: the drawing is in the gallery
+    items = _wait(lambda: driver.find_elements(By.CSS_SELECTOR, f"#gallery li[data-id='{sid}']"))
+    img = items[0].find_element(By.TAG_NAME, "img")
+    _wait(lambda: driver.execute_script("return arguments[0].complete && "
+                                        "arguments[0].naturalWidth > 0", img))
+    driver.save_screenshot(str(shots / "studio-gallery.png"))
+    items[0].click()
+    _wait(lambda: driver.execute_script("return sessionId") == sid)
+    _wait(lambda: driver.execute_script(INK)[1] > 50)
+    assert driver.execute_script("return by.filter(b => b === 'vinci').length") > 0
