@@ -18,7 +18,7 @@ from tests.test_report_browser import CHROMEDRIVER, CHROMIUM, FLAGS, HAVE_BROWSE
 from vinci_cli.model import store as model_store
 
 pytest.importorskip("uvicorn")
-from tests.test_studio_restart import free_port, start  # noqa: E402
+from tests.test_studio_restart import free_port, start
 
 pytestmark = [
     pytest.mark.browser,
@@ -104,6 +104,7 @@ def test_draw_vinci_turn_reload_gallery(studio, driver, tmp_path):
     driver.find_element(By.ID, "turn").click()
     _wait(lambda: "Vinci drew" in status.text)
     person2, vinci = driver.execute_script(INK)
+    assert person2 >= person
     assert vinci > 50, "Vinci's strokes are not on the canvas in Vinci's colour"
     driver.save_screenshot(str(shots / "studio-turn.png"))
     sid = driver.execute_script("return sessionId")
