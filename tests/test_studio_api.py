@@ -239,3 +239,28 @@ def test_not_a_database(tmp_path):
     p.write_bytes(b"hello, this is not sqlite" * 100)
     with pytest.raises(DataFormatError, match="not a studio database"):
         Store(p)
+
+
+def test_cli_export_writes_quickdraw_records(runner, tmp_path):
+    from vinci_cli.cli import app
+    from vinci_cli.sketch.formats import read_ndjson
+
+    db = tmp_path / "s.sqlite"
+    st = Store(db)
+    a = st.create_session("kid-1")
+    st.append(a.id, STROKE, "person")
+    st.append(a.id, [[5, 5, 0], [1, 2, 1]], "vinci", "default@0.5")
+    st.create_session("kid-2")
+    out = tmp_path / "sessions.ndjson"
+    r = runner.invoke(app, ["studio", "export", "--db", str(db), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert [x["participant"] for x in lines] == ["kid-1", "kid-2"]
+    assert lines[0]["by"] == ["person", "vinci"] and lines[0]["schema"] == "vinci-studio/1"
+    assert lines[0]["drawing"][1][:2] == [[125.0, 126.0], [120.0, 122.0]]
+    # the records read back as Quick, Draw! drawings
+    recs = read_ndjson(out)
+    assert len(recs[0].strokes) == 6
+    r = runner.invoke(app, ["studio", "export", "--db", str(tmp_path / "nope.sqlite"),
+                            "-o", str(out)])
+    assert r.exit_code == 2 and "no such studio database" in r.output
