@@ -255,12 +255,16 @@ def test_cli_export_writes_quickdraw_records(runner, tmp_path):
     r = runner.invoke(app, ["studio", "export", "--db", str(db), "-o", str(out)])
     assert r.exit_code == 0, r.output
     lines = [json.loads(x) for x in out.read_text().splitlines()]
-    assert [x["participant"] for x in lines] == ["kid-1", "kid-2"]
+    assert [x["participant"] for x in lines] == ["kid-1"]
+    assert "1 empty session(s) left out" in r.output
     assert lines[0]["by"] == ["person", "vinci"] and lines[0]["schema"] == "vinci-studio/1"
     assert lines[0]["drawing"][1][:2] == [[125.0, 126.0], [120.0, 122.0]]
     # the records read back as Quick, Draw! drawings
     recs = read_ndjson(out)
     assert len(recs[0].strokes) == 6
+    r = runner.invoke(app, ["studio", "export", "--db", str(db), "-o", str(out), "--empty"])
+    assert [json.loads(x)["participant"] for x in out.read_text().splitlines()] == [
+        "kid-1", "kid-2"]
     r = runner.invoke(app, ["studio", "export", "--db", str(tmp_path / "nope.sqlite"),
                             "-o", str(out)])
     assert r.exit_code == 2 and "no such studio database" in r.output

@@ -105,6 +105,8 @@ def register(app: typer.Typer) -> None:
                                              "write.", show_default=False)],
         db: Annotated[Path | None, typer.Option("--db", help=DB_HELP,
                                                 show_default=DB_DEFAULT)] = None,
+        empty: Annotated[bool, typer.Option("--empty", help="Also write sessions with "
+                                            "nothing drawn.")] = False,
     ) -> None:
         """Write every session as a Quick, Draw!-style ndjson record (`by` per stroke)."""
         from vinci_cli import fileio
@@ -115,9 +117,12 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--db {path}: no such studio database")
         if output.suffix.lower() != ".ndjson":
             raise InputError(f"-o {output}: the export is .ndjson")
+        st = Store(path)
         n = 0
         with fileio.atomic_open(output, "w") as fh:
-            for rec in Store(path).export_records():
+            for rec in st.export_records(empty=empty):
                 fh.write(json.dumps(rec, allow_nan=False) + "\n")
                 n += 1
-        console.print(f"wrote {n} session(s) to {output}", markup=False)
+        left = len(st.sessions(limit=10**9)) - n
+        tail = f" ({left} empty session(s) left out; --empty keeps them)" if left else ""
+        console.print(f"wrote {n} session(s) to {output}{tail}", markup=False)

@@ -201,10 +201,12 @@ class Store:
         return Drawing(s, strokes, [r[3] for r in rows], [r[4] for r in rows],
                        [r[5] for r in rows])
 
-    def export_records(self) -> Iterator[dict[str, Any]]:
-        """Quick, Draw!-style records, one per session (docs/studio.md)."""
+    def export_records(self, empty: bool = False) -> Iterator[dict[str, Any]]:
+        """Quick, Draw!-style records, one per session, oldest first (docs/studio.md);
+        sessions with nothing drawn only with ``empty`` (a Quick, Draw! record has strokes)."""
         for s in reversed(self.sessions(limit=10**9)):
-            yield export_record(self.drawing(s.id))
+            if s.rows or empty:
+                yield export_record(self.drawing(s.id))
 
 
 def export_record(d: Drawing) -> dict[str, Any]:
