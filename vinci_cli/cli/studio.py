@@ -125,4 +125,4 @@ def register(app: typer.Typer) -> None:
                 n += 1
         left = len(st.sessions(limit=10**9)) - n
         tail = f" ({left} empty session(s) left out; --empty keeps them)" if left else ""
-        console.print(f"wrote {n} session(s) to {output}{tail}", markup=False)
+        console.print(f"wrote {n} session(s) to {output}{tail}", markup=False, soft_wrap=True)
