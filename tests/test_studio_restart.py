@@ -28,15 +28,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start(db: Path, port: int) -> subprocess.Popen:
+def start(db: Path, port: int, *args: str, token: str | None = None) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "vinci_cli", "studio", "--port", str(port),
-                             "--db", str(db)], cwd=ROOT, env=env,
+                             "--db", str(db), *args], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 90
+    head = {"X-Vinci-Token": token} if token else {}
     while time.monotonic() < deadline:
         try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1,
+                         headers=head).status_code == 200:
                 return proc
         except httpx.HTTPError:
             pass
@@ -101,6 +103,39 @@ def test_sigkill_mid_session_loses_nothing_committed(tmp_path):
             r = httpx.post(f"{url}/api/sessions/{sid}/continue", json={"max_rows": 5,
                                                                          "seed": 1}, timeout=60)
             assert r.status_code == 200, r.text
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+
+
+def test_beyond_loopback_every_request_needs_the_printed_token(tmp_path):
+    port = free_port()
+    token = "s3cret-token-for-the-test"
+    proc = start(tmp_path / "s.sqlite", port, "--host", "0.0.0.0", "--token", token,
+                 token=token)
+    try:
+        url = f"http://127.0.0.1:{port}"
+        assert httpx.get(f"{url}/api/health").status_code == 401
+        assert httpx.get(f"{url}/").json()["field"] == "token"
+        assert httpx.get(f"{url}/?token={token}").status_code == 200
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+    out = proc.stdout.read().decode()
+    assert f":{port}/?token={token}" in out and "every request needs the token" in out
+
+
+def test_a_random_token_beyond_loopback(tmp_path):
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "vinci_cli", "studio", "--port", str(port),
+                             "--db", str(tmp_path / "s.sqlite"), "--host", "0.0.0.0"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert "?token=" in line, line
+        token = line.split("?token=")[1].split()[0]
+        assert len(token) >= 24
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(20)
