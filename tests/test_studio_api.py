@@ -268,3 +268,37 @@ def test_cli_export_writes_quickdraw_records(runner, tmp_path):
     r = runner.invoke(app, ["studio", "export", "--db", str(tmp_path / "nope.sqlite"),
                             "-o", str(out)])
     assert r.exit_code == 2 and "no such studio database" in r.output
+
+
+@needs_default
+def test_concurrent_continuations_on_one_session_are_serialised(db):
+    import asyncio
+
+    import httpx
+
+    app = create_app(db)
+
+    async def go():
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://studio") as c:
+            async def session():
+                sid = (await c.post("/api/sessions", json={})).json()["id"]
+                await c.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+                return sid
+
+            def cont(sid, seed):
+                return c.post(f"/api/sessions/{sid}/continue",
+                              json={"max_rows": 20, "seed": seed})
+
+            both = await session()
+            await asyncio.gather(cont(both, 1), cont(both, 2))
+            orders = []
+            for first, second in ((1, 2), (2, 1)):
+                sid = await session()
+                await cont(sid, first)
+                await cont(sid, second)
+                orders.append((await c.get(f"/api/sessions/{sid}")).json()["strokes"])
+            return (await c.get(f"/api/sessions/{both}")).json()["strokes"], orders
+
+    got, orders = asyncio.run(go())
+    assert got in orders, "two continuations read the same drawing (no per-session lock)"

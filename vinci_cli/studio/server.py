@@ -13,6 +13,7 @@ import asyncio
 import io
 import secrets
 import threading
+import weakref
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -206,10 +207,14 @@ def create_app(db: str | Path, token: str | None = None) -> FastAPI:
     app = FastAPI(title="Vinci studio", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.store = Store(db)
     app.state.models = Models()
-    locks: dict[str, asyncio.Lock] = {}
+    # Weak: a session's lock lives while a request holds or awaits it (no growth per id).
+    locks: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
 
     def lock_of(sid: str) -> asyncio.Lock:
-        return locks.setdefault(sid, asyncio.Lock())
+        lock = locks.get(sid)
+        if lock is None:
+            lock = locks[sid] = asyncio.Lock()
+        return lock
 
     app.add_middleware(_Guard, token=token)
 
