@@ -302,3 +302,12 @@ def test_concurrent_continuations_on_one_session_are_serialised(db):
 
     got, orders = asyncio.run(go())
     assert got in orders, "two continuations read the same drawing (no per-session lock)"
+
+
+def test_loopback_answers_only_loopback_host_names(db):
+    from vinci_cli.studio.server import LOOPBACK_HOSTS
+
+    with TestClient(create_app(db, hosts=LOOPBACK_HOSTS), base_url="http://127.0.0.1:8765") as c:
+        assert c.get("/api/health").status_code == 200
+        bad(c.get("/api/health", headers={"Host": "evil.example:8765"}), 403, "host")
+        assert c.get("/api/health", headers={"Host": "localhost:8765"}).status_code == 200

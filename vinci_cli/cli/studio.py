@@ -74,9 +74,13 @@ def register(app: typer.Typer) -> None:
         if not 1 <= port <= 65535:
             raise InputError(f"--port must be in [1, 65535], got {port}")
         _need_web()
+        import torch
         import uvicorn
 
-        from vinci_cli.studio.server import create_app, startup_token
+        from vinci_cli.studio.server import LOOPBACK_HOSTS, create_app, startup_token
+
+        # Each request samples a batch of one: one torch thread each, requests in parallel.
+        torch.set_num_threads(1)
 
         path = db or default_db()
         if is_loopback(host) and token is None:
@@ -85,7 +89,8 @@ def register(app: typer.Typer) -> None:
             key = token or startup_token()
             if len(key) < 16:
                 raise InputError("--token must be at least 16 characters")
-        web_app = create_app(path, key)
+        # On loopback without a token, only loopback Host names are answered.
+        web_app = create_app(path, key, LOOPBACK_HOSTS if key is None else None)
         shown = f"[{host}]" if ":" in host else host
         url = f"http://{shown}:{port}/" + (f"?token={key}" if key else "")
         console.print(f"vinci studio on {url}  (database {path}; Ctrl-C stops it)",

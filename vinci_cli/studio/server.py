@@ -136,8 +136,8 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray
 class _Guard:
     """ASGI middleware: the token (when set), then the body limits, before any route runs."""
 
-    def __init__(self, app: Any, token: str | None) -> None:
-        self.app, self.token = app, token
+    def __init__(self, app: Any, token: str | None, hosts: frozenset[str] | None) -> None:
+        self.app, self.token, self.hosts = app, token, hosts
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] != "http":
@@ -145,6 +145,11 @@ class _Guard:
             return
         request = Request(scope)
         fresh = False
+        if self.hosts is not None and request.url.hostname not in self.hosts:
+            # a page on another site resolving its own name to 127.0.0.1 (DNS rebinding)
+            await _error(403, "host", f"host {request.url.hostname!r} is not this studio's "
+                         "address")(scope, receive, send)
+            return
         if self.token is not None:
             query = request.query_params.get("token")
             given = (query or request.headers.get("x-vinci-token")
@@ -202,8 +207,13 @@ class _Guard:
         await self.app(scope, receive, send)
 
 
-def create_app(db: str | Path, token: str | None = None) -> FastAPI:
-    """The studio app on the database ``db``; ``token`` (when given) guards every request."""
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1", "[::1]"})
+
+
+def create_app(db: str | Path, token: str | None = None,
+               hosts: frozenset[str] | None = None) -> FastAPI:
+    """The studio app on the database ``db``; ``token`` (when given) guards every request;
+    ``hosts`` (when given) are the only ``Host`` names answered (loopback: no DNS rebinding)."""
     app = FastAPI(title="Vinci studio", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.store = Store(db)
     app.state.models = Models()
@@ -216,7 +226,7 @@ def create_app(db: str | Path, token: str | None = None) -> FastAPI:
             lock = locks[sid] = asyncio.Lock()
         return lock
 
-    app.add_middleware(_Guard, token=token)
+    app.add_middleware(_Guard, token=token, hosts=hosts)
 
     @app.exception_handler(RequestValidationError)
     async def bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -360,4 +370,5 @@ def startup_token() -> str:
     return secrets.token_urlsafe(24)
 
 
-__all__ = ["MAX_BODY", "Continue", "NewSession", "Strokes", "create_app", "startup_token"]
+__all__ = ["LOOPBACK_HOSTS", "MAX_BODY", "Continue", "NewSession", "Strokes", "create_app",
+           "startup_token"]
