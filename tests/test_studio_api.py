@@ -311,3 +311,31 @@ def test_loopback_answers_only_loopback_host_names(db):
         assert c.get("/api/health").status_code == 200
         bad(c.get("/api/health", headers={"Host": "evil.example:8765"}), 403, "host")
         assert c.get("/api/health", headers={"Host": "localhost:8765"}).status_code == 200
+
+
+def test_torrance_item_figure_is_stored_kept_through_undo_and_scored(client):
+    import numpy as np
+
+    items = client.get("/api/items").json()["items"]
+    assert {i["activity"] for i in items} == {"construction", "completion", "repeated"}
+    name = next(i["name"] for i in items if i["activity"] == "completion")
+    sid = new(client, mode="torrance", item=name)
+    d = client.get(f"/api/sessions/{sid}").json()
+    n_seed = len(d["by"])
+    assert n_seed > 3 and set(d["by"]) == {"item"}
+    # the figure is centred on the 800x600 canvas
+    pts = np.cumsum(np.array(d["strokes"])[:, :2], axis=0)
+    assert np.allclose((pts.min(0) + pts.max(0)) / 2, [400, 300], atol=1)
+    empty = client.get(f"/api/sessions/{sid}/score").json()
+    assert empty["builds_on_seed"] is False and empty["closure"]["score"] == 2
+    # a stroke across the figure's middle builds on it
+    x0, y0 = pts[-1]
+    stroke = [[400 - x0 - 60, 300 - y0, 0], [60, 0, 0], [60, 0, 1]]
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": stroke})
+    scored = client.get(f"/api/sessions/{sid}/score").json()
+    assert scored["touches_seed"] is True and scored["new_ink"] > 100
+    assert "not built" in scored["not_scored"]
+    assert client.post(f"/api/sessions/{sid}/undo").json() == {"rows": n_seed}
+    assert client.post(f"/api/sessions/{sid}/clear").json() == {"rows": n_seed}
+    bad(client.get(f"/api/sessions/{new(client)}/score"), 409, "id")
+    bad(client.post("/api/sessions", json={"item": "construction"}), 422, "item")

@@ -26,7 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from vinci_cli import limits
-from vinci_cli.creativity.items import find_item
+from vinci_cli.creativity.items import Item, battery, find_item
+from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
 from vinci_cli.errors import InputError, VinciError, one_line
 from vinci_cli.model import store as model_store
 from vinci_cli.model.sampling import sample
@@ -75,6 +76,37 @@ class Continue(_Body):
     temperature: float = Field(0.5, gt=0, le=2, allow_inf_nan=False)
     max_rows: int = Field(DEFAULT_MAX_ROWS, ge=1, le=500)
     seed: int | None = Field(None, ge=0, le=2**63 - 1)
+
+
+CANVAS = (800.0, 600.0)
+"""The page's canvas in pixels: a Torrance item's figure is centred on it."""
+
+
+def placed_seed(item: Item) -> np.ndarray:
+    """The item's seed rows moved so that the figure is centred on the canvas."""
+    rows = np.array(item.seed, dtype=np.float32).reshape(-1, 3)
+    if len(rows):
+        pts = np.cumsum(rows[:, :2].astype(np.float64), axis=0)
+        centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+        rows[0, :2] += (np.array(CANVAS) / 2 - centre).astype(np.float32)
+    return rows
+
+
+def geometric_scores(item: Item, strokes: np.ndarray, n_seed: int) -> dict[str, Any]:
+    """The bank-free half of the battery's machine scoring of one person's response."""
+    config = ScoringConfig()
+    geo = builds_on_seed(strokes, n_seed, config)
+    out: dict[str, Any] = {"item": item.name, "activity": item.activity,
+                           "new_ink": round(geo.new_ink, 1), "enough_ink": geo.enough_ink,
+                           "touches_seed": geo.touches, "builds_on_seed": geo.ok}
+    if item.gap is not None:
+        shift = placed_seed(item)[0, :2] - np.asarray(item.seed[0, :2])
+        gap = tuple(np.asarray(g) + shift for g in item.gap)
+        c = premature_closure(strokes, n_seed, gap, config)
+        out["closure"] = {"score": c.score, "reason": c.reason}
+    out["not_scored"] = ("recognisability, originality, flexibility and elaboration need the "
+                         "class bank: not built for people yet")
+    return out
 
 
 class ApiError(Exception):
@@ -266,15 +298,33 @@ def create_app(db: str | Path, token: str | None = None,
 
     @app.post("/api/sessions")
     async def new_session(body: NewSession) -> dict[str, Any]:
+        seed = None
         if body.mode == "torrance":
             if body.item is None:
                 raise ApiError(422, "item", "item: a torrance session names its item")
             try:
-                find_item(body.item)
+                seed = placed_seed(find_item(body.item))
             except VinciError as exc:
                 raise ApiError(422, "item", f"item: {exc}") from None
-        s = await asyncio.to_thread(st.create_session, body.participant, body.mode, body.item)
+        elif body.item is not None:
+            raise ApiError(422, "item", "item: only a torrance session has an item")
+        s = await asyncio.to_thread(st.create_session, body.participant, body.mode, body.item,
+                                    seed)
         return {"id": s.id, "participant": s.participant}
+
+    @app.get("/api/items")
+    async def items() -> dict[str, Any]:
+        return {"items": [{"name": i.name, "activity": i.activity,
+                           "description": i.description} for i in battery("B")]}
+
+    @app.get("/api/sessions/{sid}/score")
+    async def score(sid: str) -> dict[str, Any]:
+        d = await asyncio.to_thread(st.drawing, sid)
+        if d.session.mode != "torrance" or d.session.item is None:
+            raise ApiError(409, "id", f"session {sid!r} is not a torrance session")
+        n_seed = d.by.count("item")
+        return await asyncio.to_thread(geometric_scores, find_item(d.session.item),
+                                       d.strokes, n_seed)
 
     @app.get("/api/sessions")
     async def list_sessions() -> dict[str, Any]:

@@ -6,9 +6,10 @@ Tables (schema version :data:`SCHEMA_VERSION`, docs/studio.md):
 * ``sessions(id, participant, created, mode, item)``: a pseudonymous participant id, the
   creation time (Unix seconds), ``free`` or ``torrance`` and the Torrance item's name.
 * ``rows(session, idx, dx, dy, lift, by, t, source, turn, undone)``: one stroke-3 row each,
-  in drawing order; ``by`` is ``person`` or ``vinci``; ``source`` the model or agent behind
-  Vinci's rows; ``turn`` numbers the request that wrote the row; ``undone`` marks rows taken
-  back by undo or clear (they are kept, never deleted: nothing is lost).
+  in drawing order; ``by`` is ``person``, ``vinci`` or ``item`` (a Torrance item's seed
+  figure); ``source`` the model or agent behind Vinci's rows; ``turn`` numbers the request
+  that wrote the row; ``undone`` marks rows taken back by undo or clear (they are kept,
+  never deleted: nothing is lost).
 
 Each call is one transaction on its own connection (safe from any thread); a crash leaves
 either all of a request's rows or none of them.
@@ -34,7 +35,8 @@ SCHEMA_VERSION = 1
 """Bumped whenever a table changes; an older Vinci refuses a newer database."""
 
 MODES = ("free", "torrance")
-BY = ("person", "vinci")
+BY = ("person", "vinci", "item")
+"""Who drew a row: the person, Vinci, or the Torrance item's seed figure."""
 PARTICIPANT = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
 """A pseudonymous participant id: letters, digits, ``-`` and ``_`` (never a name)."""
 
@@ -53,7 +55,7 @@ CREATE TABLE IF NOT EXISTS rows (
     dx REAL NOT NULL,
     dy REAL NOT NULL,
     lift INTEGER NOT NULL CHECK (lift IN (0, 1)),
-    by TEXT NOT NULL CHECK (by IN ('person', 'vinci')),
+    by TEXT NOT NULL CHECK (by IN ('person', 'vinci', 'item')),
     t REAL NOT NULL,
     source TEXT,
     turn INTEGER NOT NULL,
@@ -126,7 +128,9 @@ class Store:
             db.close()
 
     def create_session(self, participant: str | None = None, mode: str = "free",
-                       item: str | None = None) -> Session:
+                       item: str | None = None, seed_rows: Any = None) -> Session:
+        """A new session; ``seed_rows`` (a Torrance item's figure) are stored in the same
+        transaction as its first rows, ``by`` ``item``."""
         if participant is None:
             participant = "p-" + secrets.token_hex(4)
         if not PARTICIPANT.match(participant):
@@ -138,7 +142,19 @@ class Store:
         with self._tx() as db:
             db.execute("INSERT INTO sessions VALUES (?, ?, ?, ?, ?)",
                        (s.id, s.participant, s.created, s.mode, s.item))
+            if seed_rows is not None and len(seed_rows):
+                self._insert(db, s.id, seed_rows, "item", None, s.created)
         return s
+
+    def _insert(self, db: sqlite3.Connection, sid: str, strokes: Any, by: str,
+                source: str | None, now: float) -> None:
+        nxt, turn = db.execute("SELECT coalesce(max(idx), -1) + 1, coalesce(max(turn), -1)"
+                               " + 1 FROM rows WHERE session=?", (sid,)).fetchone()
+        db.executemany(
+            "INSERT INTO rows (session, idx, dx, dy, lift, by, t, source, turn) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [(sid, nxt + i, float(r[0]), float(r[1]), round(float(r[2])), by, now,
+              source, turn) for i, r in enumerate(strokes)])
 
     def _session(self, db: sqlite3.Connection, sid: str) -> Session:
         row = db.execute("SELECT id, participant, created, mode, item, (SELECT count(*) FROM "
@@ -167,29 +183,24 @@ class Store:
         now = time.time()
         with self._tx() as db:
             self._session(db, sid)
-            nxt, turn = db.execute("SELECT coalesce(max(idx), -1) + 1, coalesce(max(turn), -1)"
-                                   " + 1 FROM rows WHERE session=?", (sid,)).fetchone()
-            db.executemany(
-                "INSERT INTO rows (session, idx, dx, dy, lift, by, t, source, turn) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [(sid, nxt + i, float(r[0]), float(r[1]), round(float(r[2])), by, now,
-                  source, turn) for i, r in enumerate(strokes)])
+            self._insert(db, sid, strokes, by, source, now)
             return int(self._session(db, sid).rows)
 
     def undo(self, sid: str, everything: bool = False) -> int:
         """Mark the last live stroke (or, with ``everything``, all rows) undone; return the
-        live row count. A stroke is the rows after the previous pen lift."""
+        live row count. A stroke is the rows after the previous pen lift; a Torrance
+        item's figure is never undone."""
         with self._tx() as db:
             self._session(db, sid)
             live = db.execute("SELECT idx, lift FROM rows WHERE session=? AND undone=0 "
-                              "ORDER BY idx", (sid,)).fetchall()
+                              "AND by != 'item' ORDER BY idx", (sid,)).fetchall()
             if live:
                 first = 0
                 if not everything:
                     lifts = [i for i, (_, lift) in enumerate(live[:-1]) if lift]
                     first = lifts[-1] + 1 if lifts else 0
-                db.execute("UPDATE rows SET undone=1 WHERE session=? AND idx>=?",
-                           (sid, live[first][0]))
+                db.execute("UPDATE rows SET undone=1 WHERE session=? AND idx>=? AND "
+                           "by != 'item'", (sid, live[first][0]))
             return int(self._session(db, sid).rows)
 
     def drawing(self, sid: str) -> Drawing:
