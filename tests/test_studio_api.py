@@ -94,7 +94,7 @@ def test_continue_appends_vinci_rows_reproducibly(client):
     assert got["strokes"][-1][2] == 1  # Vinci's turn ends with the pen up
     d = client.get(f"/api/sessions/{sid}").json()
     assert d["by"] == ["person"] * 4 + ["vinci"] * len(got["strokes"])
-    assert d["source"][-1] == "default@0.5"
+    assert d["source"][-1] == "default@0.5 seed=3" and got["seed"] == 3
     # same drawing, same seed → same rows
     other = new(client)
     client.post(f"/api/sessions/{other}/strokes", json={"strokes": STROKE})
@@ -103,10 +103,15 @@ def test_continue_appends_vinci_rows_reproducibly(client):
 
 
 @needs_default
-def test_continue_on_an_empty_drawing(client):
+def test_continue_on_an_empty_drawing_is_seeded_even_without_a_seed(client):
     sid = new(client)
-    r = client.post(f"/api/sessions/{sid}/continue", json={"max_rows": 5, "seed": 1})
+    r = client.post(f"/api/sessions/{sid}/continue", json={"max_rows": 5})
     assert r.status_code == 200, r.text
+    seed = r.json()["seed"]
+    assert client.get(f"/api/sessions/{sid}").json()["source"][0].endswith(f"seed={seed}")
+    again = client.post(f"/api/sessions/{new(client)}/continue",
+                        json={"max_rows": 5, "seed": seed})
+    assert again.json()["strokes"] == r.json()["strokes"]
 
 
 @pytest.mark.parametrize("body, field", [

@@ -104,7 +104,7 @@ def test_draw_vinci_turn_reload_gallery(studio, driver, tmp_path):
     driver.find_element(By.ID, "turn").click()
     _wait(lambda: "Vinci drew" in status.text)
     person2, vinci = driver.execute_script(INK)
-    assert person2 >= person
+    assert person2 > person // 2  # Vinci may draw over some of it
     assert vinci > 50, "Vinci's strokes are not on the canvas in Vinci's colour"
     driver.save_screenshot(str(shots / "studio-turn.png"))
     sid = driver.execute_script("return sessionId")
@@ -120,3 +120,38 @@ def test_draw_vinci_turn_reload_gallery(studio, driver, tmp_path):
     _wait(lambda: driver.execute_script("return sessionId") == sid)
     _wait(lambda: driver.execute_script(INK)[1] > 50)
     assert driver.execute_script("return by.filter(b => b === 'vinci').length") > 0
+
+
+def test_torrance_item_in_the_page(studio, driver, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    shots = Path(os.environ.get("VINCI_SHOTS_DIR", tmp_path))
+    driver.get(studio)
+    select = _wait(lambda: len(Select(driver.find_element(By.ID, "item")).options) > 3
+                   and Select(driver.find_element(By.ID, "item")))
+    select.select_by_value("construction")
+    driver.find_element(By.ID, "start-item").click()
+    status = driver.find_element(By.ID, "status")
+    _wait(lambda: "session" in status.text)
+    assert "egg" in driver.find_element(By.ID, "item-text").text
+    grey = ("const d = document.getElementById('canvas').getContext('2d')"
+            ".getImageData(0, 0, 800, 600).data; let n = 0; for (let i = 0; i < d.length; "
+            "i += 4) if (d[i + 3] > 128 && Math.abs(d[i] - 138) < 30 && "
+            "Math.abs(d[i + 1] - 138) < 30) n++; return n;")
+    assert driver.execute_script(grey) > 100  # the item's figure, in grey
+    canvas = driver.find_element(By.ID, "canvas")
+    chain = ActionChains(driver, duration=10).move_to_element_with_offset(canvas, -40, -40)
+    chain.click_and_hold()
+    for dx, dy in ((20, 10), (20, 10), (20, 10), (20, 10)):
+        chain.move_by_offset(dx, dy)
+    chain.release().perform()
+    _wait(lambda: "saved" in status.text)
+    driver.find_element(By.ID, "score").click()
+    _wait(lambda: "builds on the figure: yes" in status.text)
+    driver.execute_script("window.scrollTo(0, 0)")
+    driver.save_screenshot(str(shots / "studio-torrance.png"))
+    driver.find_element(By.ID, "undo").click()
+    _wait(lambda: "undone" in status.text)
+    assert driver.execute_script(grey) > 100  # undo never takes the figure away

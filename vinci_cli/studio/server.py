@@ -155,6 +155,7 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray
     if len(context) and context[-1, 2] < 0.5:
         context = context.copy()
         context[-1, 2] = 1.0
+    assert body.seed is not None
     seed = int(make_rng(body.seed).integers(0, 2**31 - 1))
     out = sample(model, 1, seed_strokes=context, temperature=body.temperature,
                  max_len=body.max_rows, generator=torch_generator(seed))[0]
@@ -361,12 +362,14 @@ def create_app(db: str | Path, token: str | None = None,
         async with lock_of(sid):
             await _room(sid, body.max_rows, "max_rows")
             d = await asyncio.to_thread(st.drawing, sid)
+            if body.seed is None:  # every turn is seeded: a fresh seed, stored with the rows
+                body = body.model_copy(update={"seed": secrets.randbelow(2**31)})
             new = await asyncio.to_thread(_continue, app.state.models, d.strokes, body)
-            source = f"{body.model}@{body.temperature:g}"
+            source = f"{body.model}@{body.temperature:g} seed={body.seed}"
             n = d.session.rows
             if len(new):
                 n = await asyncio.to_thread(st.append, sid, new, "vinci", source)
-        return {"strokes": new.tolist(), "rows": n, "source": source}
+        return {"strokes": new.tolist(), "rows": n, "source": source, "seed": body.seed}
 
     @app.get("/api/sessions/{sid}/export.{fmt}")
     async def export(sid: str, fmt: str, paper: str = "A4", pen: str = "z") -> Response:

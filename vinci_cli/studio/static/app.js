@@ -5,7 +5,7 @@ const token = new URLSearchParams(location.search).get("token");
 const $ = (id) => document.getElementById(id);
 const canvas = $("canvas");
 const ctx = canvas.getContext("2d");
-const COLORS = { person: "#111111", vinci: "#d62728" };
+const COLORS = { person: "#111111", vinci: "#d62728", item: "#8a8a8a" };
 const PAUSE_MS = 1500; // automatic turn-taking: Vinci answers after this pause
 
 let sessionId = null;
@@ -142,6 +142,9 @@ async function load(id) {
   const data = await api("GET", `/api/sessions/${id}`);
   sessionId = id; rows = data.strokes; by = data.by; current = null;
   history.replaceState(null, "", `${location.pathname}${location.search}#session=${id}`);
+  const it = data.item && items.find((i) => i.name === data.item);
+  $("item-text").textContent = data.mode === "torrance"
+    ? `Torrance item ${data.item}: ${it ? it.description : ""}` : "";
   redraw(); status(`session ${id} · ${rows.length} rows`);
   refreshGallery();
 }
@@ -183,6 +186,7 @@ $("undo").addEventListener("click", () => takeBack("undo", "undone"));
 $("clear").addEventListener("click", () => takeBack("clear", "cleared"));
 $("new").addEventListener("click", () => {
   sessionId = null; rows = []; by = []; current = null; redraw();
+  $("item-text").textContent = ""; $("item").value = "";
   history.replaceState(null, "", `${location.pathname}${location.search}`);
   status("new drawing"); refreshGallery();
 });
@@ -198,6 +202,46 @@ for (const a of document.querySelectorAll("#exports a")) {
     location.href = `/api/sessions/${sessionId}/export.${a.dataset.fmt}${q}`;
   });
 }
+
+let items = [];
+async function loadItems() {
+  try {
+    items = (await api("GET", "/api/items")).items;
+    for (const it of items) {
+      const o = document.createElement("option");
+      o.value = it.name; o.textContent = it.name; $("item").append(o);
+    }
+  } catch (err) { status(`items: ${err.message}`); }
+}
+
+async function startItem() {
+  const name = $("item").value;
+  if (!name) { status("pick a Torrance item first"); return; }
+  const it = items.find((i) => i.name === name);
+  const participant = $("participant").value.trim() || undefined;
+  try {
+    const data = await api("POST", "/api/sessions", { participant, mode: "torrance",
+                                                      item: name });
+    await load(data.id);
+  } catch (err) { status(`could not start the item: ${err.message}`); }
+}
+
+$("start-item").addEventListener("click", startItem);
+$("next-item").addEventListener("click", () => {
+  const sel = $("item");
+  sel.selectedIndex = Math.min(sel.selectedIndex + 1, sel.options.length - 1);
+  startItem();
+});
+$("score").addEventListener("click", async () => {
+  if (!sessionId) { status("start a Torrance item first"); return; }
+  try {
+    const s = await api("GET", `/api/sessions/${sessionId}/score`);
+    const closure = s.closure ? `, closure ${s.closure.score} (${s.closure.reason})` : "";
+    status(`${s.item}: builds on the figure: ${s.builds_on_seed ? "yes" : "no"} ` +
+           `(${s.new_ink} px of new ink)${closure}`);
+  } catch (err) { status(`score: ${err.message}`); }
+});
+loadItems();
 
 const fromHash = new URLSearchParams(location.hash.slice(1)).get("session");
 if (fromHash) load(fromHash).catch((err) => status(err.message)); else refreshGallery();
