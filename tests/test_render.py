@@ -253,9 +253,17 @@ def test_gif_rows_per_frame_and_grid() -> None:
 def test_write_sketches_by_suffix(tmp_path: Path, suffix: str) -> None:
     rec = SketchRecord(seed_shape("triangle"), 4, {"seed_shape": "triangle"})
     for n in (1, 3):
+        if suffix in (".gcode", ".hpgl") and n > 1:
+            with pytest.raises(InputError, match="one drawing"):
+                render.write_sketches(tmp_path / f"x{n}{suffix}", [rec] * n)
+            continue
         out = render.write_sketches(tmp_path / f"x{n}{suffix.upper()}", [rec] * n)
         raw = out.read_bytes()
-        if suffix == ".png":
+        if suffix == ".gcode":
+            assert raw.startswith(b"; vinci G-code") and raw.rstrip().endswith(b"M2")
+        elif suffix == ".hpgl":
+            assert raw.startswith(b"IN;") and b"PD" in raw
+        elif suffix == ".png":
             assert raw.startswith(b"\x89PNG") and Image.open(out).size[0] == 256 * min(n, 2)
         elif suffix == ".gif":
             assert raw.startswith(b"GIF8")
