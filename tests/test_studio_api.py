@@ -191,6 +191,11 @@ def test_exports(client):
     client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
     svg = client.get(f"/api/sessions/{sid}/export.svg")
     assert svg.status_code == 200 and svg.text.lstrip().startswith("<")
+    from xml.etree import ElementTree
+
+    paths = ElementTree.fromstring(svg.text).findall(".//{http://www.w3.org/2000/svg}path")
+    assert [p.get("stroke") for p in paths] == ["#111111"]
+    assert paths[0].get("d").count("L") == 3
     png = client.get(f"/api/sessions/{sid}/export.png")
     assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
     rec = client.get(f"/api/sessions/{sid}/export.json").json()
@@ -344,3 +349,18 @@ def test_torrance_item_figure_is_stored_kept_through_undo_and_scored(client):
     assert client.post(f"/api/sessions/{sid}/clear").json() == {"rows": n_seed}
     bad(client.get(f"/api/sessions/{new(client)}/score"), 409, "id")
     bad(client.post("/api/sessions", json={"item": "construction"}), 422, "item")
+
+
+def test_svg_export_colours_each_line_by_its_drawer():
+    import numpy as np
+
+    from vinci_cli.studio.server import svg_by
+
+    rows = np.array([[0, 0, 0], [10, 0, 0], [10, 0, 0], [0, 10, 1], [5, 5, 0], [5, 0, 1]],
+                    dtype=np.float32)
+    by = ["person", "person", "vinci", "vinci", "vinci", "vinci"]
+    svg = svg_by(rows, by)
+    strokes = re.findall(r'd="([^"]+)" stroke="([^"]+)"', svg)
+    # person: 0→1; vinci continues the same stroke 1→2→3; then vinci's own stroke 4→5
+    assert [(d.count("L"), c) for d, c in strokes] == [(1, "#111111"), (2, "#d62728"),
+                                                       (1, "#d62728")]

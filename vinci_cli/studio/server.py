@@ -34,7 +34,7 @@ from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.formats import MAX_OFFSET, SketchRecord
 from vinci_cli.sketch.plotter import make_plot_style, render_gcode, render_hpgl
-from vinci_cli.sketch.render import make_style, render_png, render_svg
+from vinci_cli.sketch.render import make_style, render_png
 from vinci_cli.studio.store import SessionNotFound, Store, export_record
 
 STATIC = resources.files("vinci_cli.studio") / "static"
@@ -107,6 +107,36 @@ def geometric_scores(item: Item, strokes: np.ndarray, n_seed: int) -> dict[str, 
     out["not_scored"] = ("recognisability, originality, flexibility and elaboration need the "
                          "class bank: not built for people yet")
     return out
+
+
+BY_COLORS = {"person": "#111111", "vinci": "#d62728", "item": "#8a8a8a"}
+"""The page's colours: the person, Vinci, a Torrance item's figure."""
+
+
+def svg_by(strokes: np.ndarray, by: list[str], size: float = 512, border: float = 16) -> str:
+    """An SVG of a drawing with each line in its drawer's colour (the page's colours)."""
+    pts = np.cumsum(strokes[:, :2].astype(np.float64), axis=0)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    scale = (size - 2 * border) / max(float((hi - lo).max()), 1e-9)
+    w, h = (hi - lo) * scale + 2 * border
+    q = (pts - lo) * scale + border
+    # The line into point i is drawn by row i (when row i-1 left the pen down): its drawer's.
+    runs: list[tuple[str, list[int]]] = []
+    for i in range(1, len(strokes)):
+        if strokes[i - 1, 2] > 0.5:
+            continue
+        if runs and runs[-1][1][-1] == i - 1 and runs[-1][0] == by[i]:
+            runs[-1][1].append(i)
+        else:
+            runs.append((by[i], [i - 1, i]))
+    paths = []
+    for who, idx in runs:
+        d = "M" + " L".join(f"{x:.1f},{y:.1f}" for x, y in q[idx])
+        paths.append(f'<path d="{d}" stroke="{BY_COLORS.get(who, "#111111")}"/>')
+    return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" '
+            f'viewBox="0 0 {w:.1f} {h:.1f}"><rect width="100%" height="100%" fill="#fff"/>'
+            '<g fill="none" stroke-width="2.5" stroke-linecap="round" '
+            f'stroke-linejoin="round">{"".join(paths)}</g></svg>\n')
 
 
 class ApiError(Exception):
@@ -390,8 +420,7 @@ def create_app(db: str | Path, token: str | None = None,
             return Response(text, media_type="text/plain", headers=head)
         rec = SketchRecord(d.strokes, 0, {})
         if fmt == "svg":
-            return Response(render_svg(rec, make_style(plain=True)), media_type="image/svg+xml",
-                            headers=head)
+            return Response(svg_by(d.strokes, d.by), media_type="image/svg+xml", headers=head)
         if fmt == "png":
             png = await asyncio.to_thread(_png, rec)
             return Response(png, media_type="image/png", headers=head)
