@@ -364,3 +364,13 @@ def test_svg_export_colours_each_line_by_its_drawer():
     # person: 0→1; vinci continues the same stroke 1→2→3; then vinci's own stroke 4→5
     assert [(d.count("L"), c) for d, c in strokes] == [(1, "#111111"), (2, "#d62728"),
                                                        (1, "#d62728")]
+    import io
+
+    from PIL import Image
+
+    from vinci_cli.studio.server import png_by
+
+    img = np.asarray(Image.open(io.BytesIO(png_by(rows, by))).convert("RGB")).astype(int)
+    red = (img[..., 0] > 150) & (img[..., 1] < 90)
+    black = img.sum(axis=-1) < 150
+    assert red.sum() > 100 and black.sum() > 100

@@ -22,6 +22,7 @@ import numpy as np
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
+from PIL import Image, ImageDraw
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -32,9 +33,8 @@ from vinci_cli.errors import InputError, VinciError, one_line
 from vinci_cli.model import store as model_store
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import make_rng, torch_generator
-from vinci_cli.sketch.formats import MAX_OFFSET, SketchRecord
+from vinci_cli.sketch.formats import MAX_OFFSET
 from vinci_cli.sketch.plotter import make_plot_style, render_gcode, render_hpgl
-from vinci_cli.sketch.render import make_style, render_png
 from vinci_cli.studio.store import SessionNotFound, Store, export_record
 
 STATIC = resources.files("vinci_cli.studio") / "static"
@@ -113,14 +113,16 @@ BY_COLORS = {"person": "#111111", "vinci": "#d62728", "item": "#8a8a8a"}
 """The page's colours: the person, Vinci, a Torrance item's figure."""
 
 
-def svg_by(strokes: np.ndarray, by: list[str], size: float = 512, border: float = 16) -> str:
-    """An SVG of a drawing with each line in its drawer's colour (the page's colours)."""
+def runs_by(strokes: np.ndarray, by: list[str], size: float = 512, border: float = 16
+            ) -> tuple[list[tuple[str, np.ndarray]], float, float]:
+    """The drawing's pen-down runs, cut where the drawer changes, fitted into ``size`` px:
+    ``([(who, points)], width, height)``. The line into point i is drawn by row i (when row
+    i-1 left the pen down), so it is in row i's drawer's colour, as on the page."""
     pts = np.cumsum(strokes[:, :2].astype(np.float64), axis=0)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     scale = (size - 2 * border) / max(float((hi - lo).max()), 1e-9)
     w, h = (hi - lo) * scale + 2 * border
     q = (pts - lo) * scale + border
-    # The line into point i is drawn by row i (when row i-1 left the pen down): its drawer's.
     runs: list[tuple[str, list[int]]] = []
     for i in range(1, len(strokes)):
         if strokes[i - 1, 2] > 0.5:
@@ -129,14 +131,35 @@ def svg_by(strokes: np.ndarray, by: list[str], size: float = 512, border: float 
             runs[-1][1].append(i)
         else:
             runs.append((by[i], [i - 1, i]))
+    return [(who, q[idx]) for who, idx in runs], float(w), float(h)
+
+
+def svg_by(strokes: np.ndarray, by: list[str]) -> str:
+    """An SVG of a drawing with each line in its drawer's colour (the page's colours)."""
+    runs, w, h = runs_by(strokes, by)
     paths = []
-    for who, idx in runs:
-        d = "M" + " L".join(f"{x:.1f},{y:.1f}" for x, y in q[idx])
+    for who, run in runs:
+        d = "M" + " L".join(f"{x:.1f},{y:.1f}" for x, y in run)
         paths.append(f'<path d="{d}" stroke="{BY_COLORS.get(who, "#111111")}"/>')
     return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0f}" height="{h:.0f}" '
             f'viewBox="0 0 {w:.1f} {h:.1f}"><rect width="100%" height="100%" fill="#fff"/>'
-            '<g fill="none" stroke-width="2.5" stroke-linecap="round" '
+            '<g fill="none" stroke-width="3.5" stroke-linecap="round" '
             f'stroke-linejoin="round">{"".join(paths)}</g></svg>\n')
+
+
+def png_by(strokes: np.ndarray, by: list[str]) -> bytes:
+    """The PNG of :func:`svg_by` (drawn at 4x, downsampled: smooth lines)."""
+    k = 4
+    runs, w, h = runs_by(strokes, by)
+    img = Image.new("RGB", (max(round(w * k), 1), max(round(h * k), 1)), "#ffffff")
+    draw = ImageDraw.Draw(img)
+    for who, run in runs:
+        draw.line([(x * k, y * k) for x, y in run], fill=BY_COLORS.get(who, "#111111"),
+                  width=round(3.5 * k), joint="curve")
+    img = img.resize((max(round(w), 1), max(round(h), 1)), Image.Resampling.LANCZOS)
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()
 
 
 class ApiError(Exception):
@@ -418,11 +441,10 @@ def create_app(db: str | Path, token: str | None = None,
             text = (render_gcode(d.strokes, style, name) if fmt == "gcode"
                     else render_hpgl(d.strokes, style))
             return Response(text, media_type="text/plain", headers=head)
-        rec = SketchRecord(d.strokes, 0, {})
         if fmt == "svg":
             return Response(svg_by(d.strokes, d.by), media_type="image/svg+xml", headers=head)
         if fmt == "png":
-            png = await asyncio.to_thread(_png, rec)
+            png = await asyncio.to_thread(png_by, d.strokes, d.by)
             return Response(png, media_type="image/png", headers=head)
         raise ApiError(404, "format", f"format {fmt!r}: use svg, png, json, gcode or hpgl")
 
@@ -440,12 +462,6 @@ def create_app(db: str | Path, token: str | None = None,
         return FileResponse(str(path), media_type=kinds[suffix])
 
     return app
-
-
-def _png(rec: SketchRecord) -> bytes:
-    buf = io.BytesIO()
-    render_png(rec, make_style(plain=True, size=512)).save(buf, format="PNG")
-    return buf.getvalue()
 
 
 def startup_token() -> str:
