@@ -374,3 +374,18 @@ def test_svg_export_colours_each_line_by_its_drawer():
     red = (img[..., 0] > 150) & (img[..., 1] < 90)
     black = img.sum(axis=-1) < 150
     assert red.sum() > 100 and black.sum() > 100
+
+
+def test_an_internal_error_is_a_json_500_and_the_server_stays_up(db, monkeypatch):
+    from vinci_cli.studio import store as studio_store
+
+    def boom(self, sid):
+        raise RuntimeError("disk on fire\nsecond line")
+
+    monkeypatch.setattr(studio_store.Store, "drawing", boom)
+    with TestClient(create_app(db), raise_server_exceptions=False) as c:
+        r = c.get("/api/sessions/x")
+        assert r.status_code == 500
+        assert r.json() == {"error": "internal error: RuntimeError: disk on fire second line",
+                            "field": None}
+        assert c.get("/api/health").json() == {"status": "ok"}

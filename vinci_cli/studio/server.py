@@ -29,7 +29,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from vinci_cli import limits
 from vinci_cli.creativity.items import Item, battery, find_item
 from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
-from vinci_cli.errors import InputError, VinciError, one_line
+from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import make_rng, torch_generator
@@ -327,6 +327,14 @@ def create_app(db: str | Path, token: str | None = None,
     @app.exception_handler(ApiError)
     async def api_error(request: Request, exc: ApiError) -> JSONResponse:
         return _error(exc.status, exc.field, exc.message)
+
+    @app.exception_handler(InputError)
+    async def input_error(request: Request, exc: InputError) -> JSONResponse:
+        return _error(422, "body", str(exc))
+
+    @app.exception_handler(Exception)
+    async def internal(request: Request, exc: Exception) -> JSONResponse:
+        return _error(500, None, f"internal error: {describe_error(exc)}")
 
     @app.exception_handler(SessionNotFound)
     async def not_found(request: Request, exc: SessionNotFound) -> JSONResponse:
