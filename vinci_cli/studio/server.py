@@ -151,12 +151,12 @@ def png_by(strokes: np.ndarray, by: list[str]) -> bytes:
     """The PNG of :func:`svg_by` (drawn at 4x, downsampled: smooth lines)."""
     k = 4
     runs, w, h = runs_by(strokes, by)
-    img = Image.new("RGB", (max(round(w * k), 1), max(round(h * k), 1)), "#ffffff")
+    img = Image.new("RGB", (max(round(w), 1) * k, max(round(h), 1) * k), "#ffffff")
     draw = ImageDraw.Draw(img)
     for who, run in runs:
         draw.line([(x * k, y * k) for x, y in run], fill=BY_COLORS.get(who, "#111111"),
                   width=round(3.5 * k), joint="curve")
-    img = img.resize((max(round(w), 1), max(round(h), 1)), Image.Resampling.LANCZOS)
+    img = img.reduce(k)  # an exact 4x4 box average (docs/benchmarks.md: 13x faster)
     buf = io.BytesIO()
     img.save(buf, format="PNG")
     return buf.getvalue()
