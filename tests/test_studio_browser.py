@@ -121,6 +121,18 @@ def test_draw_vinci_turn_reload_gallery(studio, driver, tmp_path):
     _wait(lambda: driver.execute_script(INK)[1] > 50)
     assert driver.execute_script("return by.filter(b => b === 'vinci').length") > 0
 
+    # automatic turn-taking: Vinci answers once the person pauses
+    canvas, status = driver.find_element(By.ID, "canvas"), driver.find_element(By.ID, "status")
+    driver.find_element(By.ID, "new").click()
+    driver.find_element(By.ID, "auto").click()
+    chain = ActionChains(driver, duration=10).move_to_element_with_offset(canvas, 100, 100)
+    chain.click_and_hold().move_by_offset(60, 0).move_by_offset(0, 60).release().perform()
+    _wait(lambda: "saved" in status.text)
+    assert driver.execute_script(INK)[1] == 0  # not yet: Vinci waits for the pause
+    _wait(lambda: "Vinci drew" in status.text)
+    assert driver.execute_script("return sessionId") != sid
+    assert driver.execute_script(INK)[1] > 20
+
 
 def test_torrance_item_in_the_page(studio, driver, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
