@@ -26,6 +26,7 @@ BENCHMARKS: dict[str, list[str]] = {
     "bench_env": ["--episodes", "20", "--encoder-episodes", "1", "--threads", "1"],
     "bench_render": ["--repeat", "2"],
     "bench_pretrain": ["--steps", "2", "--threads", "1"],
+    "bench_studio": ["--sessions", "4", "--turns", "3", "--rows", "10"],
 }
 
 
