@@ -108,7 +108,8 @@ def test_continue_on_an_empty_drawing_is_seeded_even_without_a_seed(client):
     r = client.post(f"/api/sessions/{sid}/continue", json={"max_rows": 5})
     assert r.status_code == 200, r.text
     seed = r.json()["seed"]
-    assert client.get(f"/api/sessions/{sid}").json()["source"][0].endswith(f"seed={seed}")
+    assert client.post(f"/api/sessions/{sid}/continue").status_code == 200  # no body
+    assert client.get(f"/api/sessions/{sid}").json()["source"][0].endswith(f" seed={seed}")
     again = client.post(f"/api/sessions/{new(client)}/continue",
                         json={"max_rows": 5, "seed": seed})
     assert again.json()["strokes"] == r.json()["strokes"]

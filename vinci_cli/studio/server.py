@@ -419,7 +419,8 @@ def create_app(db: str | Path, token: str | None = None,
             return {"rows": await asyncio.to_thread(st.undo, sid, True)}
 
     @app.post("/api/sessions/{sid}/continue")
-    async def continue_(sid: str, body: Continue) -> dict[str, Any]:
+    async def continue_(sid: str, body: Continue | None = None) -> dict[str, Any]:
+        body = body or Continue()  # no body: every default
         async with lock_of(sid):
             await _room(sid, body.max_rows, "max_rows")
             d = await asyncio.to_thread(st.drawing, sid)
