@@ -390,3 +390,18 @@ def test_an_internal_error_is_a_json_500_and_the_server_stays_up(db, monkeypatch
         assert r.json() == {"error": "internal error: RuntimeError: disk on fire second line",
                             "field": None}
         assert c.get("/api/health").json() == {"status": "ok"}
+
+
+def test_continue_with_a_store_model_but_never_a_path(client, shared_models, tmp_path,
+                                                      monkeypatch):
+    model_store.import_model(shared_models / "sheep.gen.json", name="sheep")
+    sid = new(client)
+    client.post(f"/api/sessions/{sid}/strokes", json={"strokes": STROKE})
+    r = client.post(f"/api/sessions/{sid}/continue",
+                    json={"model": "sheep", "max_rows": 8, "seed": 2, "temperature": 0.3})
+    assert r.status_code == 200, r.text
+    assert r.json()["source"] == "sheep@0.3 seed=2"
+    # a model directory in the server's working directory is not a store model
+    (tmp_path / "cwdmodel").mkdir()
+    monkeypatch.chdir(tmp_path)
+    bad(client.post(f"/api/sessions/{sid}/continue", json={"model": "cwdmodel"}), 422, "model")

@@ -183,15 +183,20 @@ class Models:
         self._loaded: dict[str, Any] = {}
 
     def get(self, name: str) -> Any:
+        spec: str | Path = name
         if name != "default":
             try:
                 model_store.check_name(name)
             except VinciError as exc:
                 raise ApiError(422, "model", str(exc)) from None
+            spec = model_store.models_dir() / name  # the store only, never the cwd
+            if not spec.is_dir():
+                raise ApiError(422, "model", f"model {name!r}: not in the model store (import "
+                               "one with `vinci models import` or `vinci models pull`)")
         with self._lock:
             if name not in self._loaded:
                 try:
-                    self._loaded[name] = model_store.load_model(name)
+                    self._loaded[name] = model_store.load_model(spec)
                 except VinciError as exc:
                     raise ApiError(422, "model", str(exc)) from None
             return self._loaded[name]
