@@ -153,13 +153,28 @@ def test_torrance_item_in_the_page(studio, driver, tmp_path):
             "i += 4) if (d[i + 3] > 128 && Math.abs(d[i] - 138) < 30 && "
             "Math.abs(d[i + 1] - 138) < 30) n++; return n;")
     assert driver.execute_script(grey) > 100  # the item's figure, in grey
+    # the network fails once: the stroke is kept and saved on the retry
+    driver.execute_script("""
+        const real = window.fetch; let failed = false;
+        window.fetch = (url, opts) => {
+          if (!failed && String(url).endsWith('/strokes')) {
+            failed = true; return Promise.reject(new TypeError('network down'));
+          }
+          return real(url, opts);
+        };""")
     canvas = driver.find_element(By.ID, "canvas")
     chain = ActionChains(driver, duration=10).move_to_element_with_offset(canvas, -40, -40)
     chain.click_and_hold()
     for dx, dy in ((20, 10), (20, 10), (20, 10), (20, 10)):
         chain.move_by_offset(dx, dy)
     chain.release().perform()
-    _wait(lambda: "saved" in status.text)
+    _wait(lambda: "not saved yet (1 stroke(s) kept" in status.text, timeout=10)
+    _wait(lambda: status.text.startswith("saved"))
+    sid = driver.execute_script("return sessionId")
+    import httpx
+
+    stored = httpx.get(f"{studio}api/sessions/{sid}").json()["by"]
+    assert stored.count("person") == 5 and stored[0] == "item"
     driver.find_element(By.ID, "score").click()
     _wait(lambda: "builds on the figure: yes" in status.text)
     driver.execute_script("window.scrollTo(0, 0)")

@@ -96,13 +96,34 @@ async function finishStroke() {
   });
   rows.push(...add); by.push(...add.map(() => "person"));
   redraw();
-  try {
-    await ensureSession();
-    const data = await api("POST", `/api/sessions/${sessionId}/strokes`, { strokes: add });
-    status(`saved · ${data.rows} rows`);
-    refreshGallery();
-  } catch (err) { status(`not saved: ${err.message}`); }
+  pending.push(add);
+  await flush();
   if ($("auto").checked) pauseTimer = setTimeout(vinciTurn, PAUSE_MS);
+}
+// Strokes not yet acknowledged by the server, in order: kept and retried until saved.
+const pending = [];
+let flushing = null;
+let retryTimer = null;
+function flush() {
+  if (!flushing) {
+    flushing = (async () => {
+      clearTimeout(retryTimer);
+      try {
+        await ensureSession();
+        while (pending.length) {
+          const data = await api("POST", `/api/sessions/${sessionId}/strokes`,
+                                 { strokes: pending[0] });
+          pending.shift();
+          status(`saved · ${data.rows} rows`);
+        }
+        refreshGallery();
+      } catch (err) {
+        status(`not saved yet (${pending.length} stroke(s) kept, retrying): ${err.message}`);
+        retryTimer = setTimeout(flush, 2000);
+      } finally { flushing = null; }
+    })();
+  }
+  return flushing;
 }
 canvas.addEventListener("pointerup", finishStroke);
 canvas.addEventListener("pointercancel", finishStroke);
@@ -120,6 +141,8 @@ function animate(start) {
 
 async function vinciTurn() {
   if (busy) return;
+  await flush();
+  if (pending.length) return; // the person's strokes come first
   busy = true; $("turn").disabled = true; status("Vinci is drawing…");
   try {
     await ensureSession();
@@ -139,6 +162,7 @@ async function vinciTurn() {
 }
 
 async function load(id) {
+  if (pending.length) { status("still saving the last strokes; try again in a moment"); return; }
   const data = await api("GET", `/api/sessions/${id}`);
   sessionId = id; rows = data.strokes; by = data.by; current = null;
   history.replaceState(null, "", `${location.pathname}${location.search}#session=${id}`);
@@ -174,7 +198,8 @@ async function refreshGallery() {
 }
 
 async function takeBack(path, what) {
-  if (!sessionId || busy) return;
+  await flush();
+  if (!sessionId || busy || pending.length) return;
   try {
     await api("POST", `/api/sessions/${sessionId}/${path}`);
     await load(sessionId);
@@ -185,6 +210,7 @@ async function takeBack(path, what) {
 $("undo").addEventListener("click", () => takeBack("undo", "undone"));
 $("clear").addEventListener("click", () => takeBack("clear", "cleared"));
 $("new").addEventListener("click", () => {
+  if (pending.length) { status("still saving the last strokes; try again in a moment"); return; }
   sessionId = null; rows = []; by = []; current = null; redraw();
   $("item-text").textContent = ""; $("item").value = "";
   history.replaceState(null, "", `${location.pathname}${location.search}`);
