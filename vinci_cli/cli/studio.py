@@ -99,9 +99,11 @@ def register(app: typer.Typer) -> None:
             err_console.print("note: listening beyond this machine; every request needs the "
                               "token in the URL above", markup=False)
         if open_browser:
+            import threading
             import webbrowser
 
-            webbrowser.open(url)
+            # a moment after start-up, once uvicorn listens
+            threading.Timer(1.0, webbrowser.open, [url]).start()
         uvicorn.run(web_app, host=host, port=port, log_level="warning")
 
     @studio.command("export")
