@@ -39,6 +39,18 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def lan_address() -> str | None:
+    """This machine's address on its local network (no packet is sent), or None."""
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("10.255.255.255", 1))
+            return str(s.getsockname()[0])
+    except OSError:
+        return None
+
+
 def _need_web() -> None:
     try:
         import fastapi  # noqa: F401
@@ -96,6 +108,9 @@ def register(app: typer.Typer) -> None:
         console.print(f"vinci studio on {url}  (database {path}; Ctrl-C stops it)",
                       markup=False, soft_wrap=True)
         if key:
+            if host in ("0.0.0.0", "::") and (ip := lan_address()):
+                console.print(f"on this network: http://{ip}:{port}/?token={key}",
+                              markup=False, soft_wrap=True)
             err_console.print("note: listening beyond this machine; every request needs the "
                               "token in the URL above", markup=False)
         if open_browser:
