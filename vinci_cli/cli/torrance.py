@@ -11,7 +11,6 @@ import typer
 from vinci_cli.cli.common import console, err_console, is_tty, step_progress
 from vinci_cli.creativity.items import FORMS, battery, select_items
 from vinci_cli.creativity.measures import ScoringConfig, composite_reference
-from vinci_cli.errors import NotBuiltError
 
 # What --help shows for options whose default lives in a torch-backed module (bank, run,
 # subjects): importing those here would put torch on every `vinci` start. The defaults are
@@ -137,17 +136,15 @@ def register(app: typer.Typer) -> None:
         ] = False,
         people: Annotated[
             Path | None,
-            typer.Option("--people", metavar="DB_OR_FILE", help="People who took the battery "
-                         "in `vinci studio` (not built yet: says so and stops)."),
+            typer.Option("--people", metavar="DB_OR_FILE", help="Add the people who took the "
+                         "battery in `vinci studio`: its database or `vinci studio export` "
+                         ".ndjson (one subject per participant)."),
         ] = None,
     ) -> None:
         """Run the Torrance-style battery on models and agents and write a scored report.
 
         Composites are z-scores against the run's own subjects: compare subjects within a run.
         """
-        if people is not None:
-            raise NotBuiltError("--people: scoring people's studio sessions in the report is "
-                                "not built yet (docs/studio.md, 'Not built yet')")
         # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
         from vinci_cli import folders
         from vinci_cli.creativity import bank as classify
@@ -166,8 +163,14 @@ def register(app: typer.Typer) -> None:
         if output.exists() and not output.is_dir():
             raise InputError(f"--output {output}: exists and is not a directory")
         folders.check(output, folders.REPORT, option="--output")  # before any model loads
-        if not model and not agent:
-            raise InputError("give at least one subject: --model NAME or --agent RUN_DIR")
+        if not model and not agent and people is None:
+            raise InputError("give at least one subject: --model NAME, --agent RUN_DIR or "
+                             "--people DB")
+        persons = []
+        if people is not None:
+            from vinci_cli.studio.people import people_responders
+
+            persons = people_responders(people)
         if trust_run and not agent:
             raise InputError("--trust-run goes with --agent RUN_DIR")
         run = _dataclass(battery_run.BatteryConfig, responses=responses, seed=seed, form=form,
@@ -191,7 +194,8 @@ def register(app: typer.Typer) -> None:
                 "(pass --reference MODEL)", markup=False)
             use_ref = False
         # The bar covers the loads too (models, the class bank): they take a while.
-        total = 1 + battery_run.battery_steps(len(subjects), len(items), run.responses, use_ref)
+        total = 1 + battery_run.battery_steps(len(subjects) + len(persons), len(items),
+                                              run.responses, use_ref)
         started = time.perf_counter()
         with step_progress("[bold]torrance[/]", "{task.description}") as progress:
             task = progress.add_task("loading subjects", total=total)
@@ -200,6 +204,7 @@ def register(app: typer.Typer) -> None:
                 progress.update(task, advance=1, description=desc)
 
             responders = [subj.Responder(s, run.max_len, trust=trust_run) for s in subjects]
+            responders += persons
             progress.update(task, description="loading the class bank")
             the_bank = classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg)
             step("loaded the class bank")
@@ -209,7 +214,7 @@ def register(app: typer.Typer) -> None:
             progress.update(task, completed=total, description="done")
         if not is_tty() and not doc["failures"]:  # with failures, the error line says it
             err_console.print(
-                f"torrance: {len(subjects)} subject(s) × {len(items)} item(s) × "
+                f"torrance: {len(responders)} subject(s) × {len(items)} item(s) × "
                 f"{run.responses} response(s) drawn and scored in "
                 f"{time.perf_counter() - started:.1f} s", markup=False)
         for s in doc["subjects"]:
