@@ -182,3 +182,29 @@ def test_torrance_item_in_the_page(studio, driver, tmp_path):
     driver.find_element(By.ID, "undo").click()
     _wait(lambda: "undone" in status.text)
     assert driver.execute_script(grey) > 100  # undo never takes the figure away
+
+
+def test_the_page_works_through_the_token(driver, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    token = "a-token-for-the-browser-test"
+    port = free_port()
+    proc = start(tmp_path / "t.sqlite", port, "--token", token, token=token)
+    try:
+        base = f"http://127.0.0.1:{port}/"
+        driver.get(base)
+        assert "token" in driver.find_element(By.TAG_NAME, "body").text  # refused
+        driver.get(f"{base}?token={token}")
+        canvas = driver.find_element(By.ID, "canvas")
+        status = driver.find_element(By.ID, "status")
+        chain = ActionChains(driver, duration=10).move_to_element_with_offset(canvas, 0, 0)
+        chain.click_and_hold().move_by_offset(50, 20).move_by_offset(30, 30).release().perform()
+        _wait(lambda: "saved" in status.text)
+        img = _wait(lambda: driver.find_elements(By.CSS_SELECTOR, "#gallery img"))[0]
+        # the thumbnail is fetched with the cookie the first visit set
+        _wait(lambda: driver.execute_script("return arguments[0].complete && "
+                                            "arguments[0].naturalWidth > 0", img))
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
