@@ -37,14 +37,17 @@ TRAIN_RUN = "train-run"
 PRETRAIN_RUN = "pretrain-run"
 MODEL = "model"
 REPORT = "torrance-report"
+SWEEP = "sweep"
 KINDS = {
     TRAIN_RUN: "a run of vinci train",
     PRETRAIN_RUN: "a run of vinci pretrain",
     MODEL: "a Sketch-RNN model",
     REPORT: "a report of vinci torrance",
+    SWEEP: "a sweep of vinci sweep",
 }
 """Each kind and how a refusal names it."""
-_RESUME = {TRAIN_RUN: "vinci train --resume", PRETRAIN_RUN: "vinci pretrain --resume"}
+_RESUME = {TRAIN_RUN: "vinci train --resume", PRETRAIN_RUN: "vinci pretrain --resume",
+           SWEEP: "vinci sweep --resume"}
 # The formats the earlier versions wrote (the leaf cannot import the wings that own them).
 _PRETRAIN_FORMAT = "vinci-pretrain-checkpoint"
 _MODEL_FORMAT = "vinci-sketch-rnn"

@@ -11,7 +11,17 @@ from typing import Annotated
 import typer
 
 from vinci_cli import __version__
-from vinci_cli.cli import common, draw, models, pretrain, rewards, score, torrance, train
+from vinci_cli.cli import (
+    common,
+    draw,
+    models,
+    pretrain,
+    rewards,
+    score,
+    sweep,
+    torrance,
+    train,
+)
 
 app = typer.Typer(
     # plain click help: rich mode shows a <bool> placeholder on flags and eats [brackets]
@@ -46,7 +56,7 @@ def root(
     common.STATE.verbose = verbose
 
 
-for module in (draw, score, models, pretrain, train, rewards, torrance):
+for module in (draw, score, models, pretrain, train, sweep, rewards, torrance):
     module.register(app)
 
 

@@ -181,6 +181,19 @@ def _all_keys() -> list[str]:
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in fields(cls)]
 
 
+def field_keys() -> list[str]:
+    """Every ``section.field`` of the tree (``ddpg.tau``, ``env.snap``, ...)."""
+    return _all_keys()
+
+
+def field_type(key: str) -> Any:
+    """The type hint of ``section.field`` (KeyError for a key not in the tree)."""
+    section, _, name = key.partition(".")
+    if section not in SECTIONS:
+        raise KeyError(key)
+    return _hints(SECTIONS[section])[name]
+
+
 def _values(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in fields(obj)}
 
@@ -461,5 +474,6 @@ def load_run_config(run_dir: str | Path, notes: list[str] | None = None,
     return dataclasses.replace(cfg, sources=kept)
 
 
-__all__ = ["FORMAT_VERSION", "SECTIONS", "Layer", "RunConfig", "TrainConfig", "file_layer",
-           "flag_layer", "load_run_config", "preset_layer", "resolve", "sections_of"]
+__all__ = ["FORMAT_VERSION", "SECTIONS", "Layer", "RunConfig", "TrainConfig", "field_keys",
+           "field_type", "file_layer", "flag_layer", "load_run_config", "preset_layer", "resolve",
+           "sections_of"]

@@ -72,6 +72,10 @@ class EpisodeStats(NamedTuple):
     wall_s: float
     best_reward: float
     total_episodes: int
+    eval_reward: float | None = None
+    """This episode's greedy evaluation (None when it had none)."""
+    best_eval_reward: float | None = None
+    """The best greedy evaluation so far (None before the first)."""
 
 
 class TrainSummary(NamedTuple):
@@ -451,7 +455,9 @@ def _train(config: RunConfig, run_dir: Path, env: Any, device: torch.device,
                 if progress_callback is not None:
                     progress_callback(EpisodeStats(episode, res.steps, res.final_reward,
                                                    res.mean_reward, a_l, c_l, wall, best_final,
-                                                   tc.episodes))
+                                                   tc.episodes, eval_reward,
+                                                   best.reward if math.isfinite(best.reward)
+                                                   else None))
     except KeyboardInterrupt:
         interrupted = True
     except BaseException:
