@@ -1,7 +1,9 @@
 """The paper's two experiments, reproduced: DDPG on `pixels` and on `black-pixels`.
 
-For each reward and seed this trains a run (``vinci_cli.rl.trainer.train``, the same code as
-``vinci train``) and reports the final-episode reward, the first episode whose final reward
+For each reward this runs one sweep over the seeds on local Ray (``vinci_cli.rl.sweep``, the
+engine of ``vinci sweep``; each trial is the run ``vinci train`` would train, under
+``--runs/REWARD/trials/``; a second call finishes an interrupted sweep) and reports the
+final-episode reward, the first episode whose final reward
 reaches 0.9, the greedy target-actor evaluations (the best one, whose actor is the run's
 ``best`` checkpoint, and the last one) and what the learned sketch is (bounding box, ink,
 orientation). The bar (issue #4): at least 4 of 5 seeds reach ≥ 0.9 within the episode
@@ -11,14 +13,14 @@ Writes, under ``--out`` (default ``docs/img``): ``paper-<reward>-curves.png`` (f
 episode, one line per seed; the paper's figures 7b/8b) and ``paper-<reward>-sketches.png`` (each
 seed's greedy sketch drawn by ``vinci_cli.sketch.render``; figures 7a/8a),
 ``paper-<reward>-canvas.png`` (the same episodes as the env's canvas, i.e. the ink the reward
-counted), plus ``--json`` results. Runs go under ``--runs``. Each run is configured as
+counted), plus ``--json`` results. Sweeps go under ``--runs``. Each trial is configured as
 ``vinci train --reward R --episodes N --seed S --threads T --device cpu`` resolves it: the
 defaults, then the reward's preset (``black-pixels``: whole-pixel offsets, per-step score
 changes, offset σ 0.016, offset penalty 3.0; ``vinci rewards show black-pixels``), then
 those flags. ``configs/paper-<reward>.toml`` only writes the same values out; it is not read.
 
     nice -n 5 python benchmarks/paper_results.py --seeds 0 1 2 3 4 [--rewards pixels black-pixels]
-    python benchmarks/paper_results.py --reuse ...   # figures and table from finished runs
+    python benchmarks/paper_results.py --reuse ...   # figures and table from finished sweeps
 """
 
 from __future__ import annotations
@@ -34,21 +36,23 @@ import numpy as np
 
 from vinci_cli import fileio
 from vinci_cli._register import ENV_ID
-from vinci_cli.rl.config import RunConfig, flag_layer, resolve
-from vinci_cli.rl.trainer import load_agent, read_metrics, train
+from vinci_cli.rl.config import RunConfig, flag_layer
+from vinci_cli.rl.sweep import SweepSpec, plan
+from vinci_cli.rl.sweep_run import run_sweep
+from vinci_cli.rl.trainer import load_agent, read_metrics
 
 EPISODES = {"pixels": 20, "black-pixels": 100}
 """The paper's episode budgets (``--episodes`` overrides them)."""
 
 
-def run_config(reward: str, episodes: int, seed: int, threads: int,
-               model: str | None) -> RunConfig:
-    """The run ``vinci train --reward R --episodes N --seed S --threads T --device cpu
-    [--model M]`` trains: defaults < the reward's preset < these flags."""
-    return resolve([flag_layer({
-        "env": {"reward": reward, "model": model},
-        "train": {"episodes": episodes, "seed": seed, "threads": threads, "device": "cpu"},
-    })])
+def sweep_spec(reward: str, episodes: int, seeds: list[int], threads: int,
+               model: str | None) -> SweepSpec:
+    """``vinci sweep --reward R --episodes N --seeds S... --cpus-per-trial T`` with ``[train]
+    device = "cpu"``: each trial is the run ``vinci train --reward R --episodes N --seed S
+    --threads T --device cpu [--model M]`` trains (defaults < the preset < these flags)."""
+    layer = flag_layer({"env": {"reward": reward, "model": model},
+                        "train": {"episodes": episodes, "device": "cpu"}})
+    return SweepSpec((layer,), tuple(seeds), cpus_per_trial=threads)
 
 
 def render_env(config: RunConfig) -> Any:
@@ -150,23 +154,24 @@ def main() -> None:
         budget = args.episodes or EPISODES.get(reward, 100)
         curves: dict[int, list[float]] = {}
         sketches, canvases = [], []
-        for seed in args.seeds:
-            run_dir = args.runs / f"{reward}-seed{seed}"
-            cfg = run_config(reward, budget, seed, args.threads, args.model)
-            if (run_dir / "summary.json").exists() and args.reuse:
-                done = json.loads((run_dir / "summary.json").read_text())
-                curve = [float(r["final_reward"]) for r in read_metrics(run_dir / "metrics.csv")]
-                final, first = done["final_reward"], done["episodes_to_threshold"]
-                best_eval, last_eval = done["eval_reward"], done.get("final_eval_reward")
-                best_episode, wall = done.get("best_eval_episode"), done["wall_s"]
-            else:
-                t0 = time.perf_counter()
-                curve = []
-                summary = train(cfg, run_dir, lambda st, c=curve: c.append(st.final_reward))
-                wall = time.perf_counter() - t0
-                final, first = summary.final_reward, summary.episodes_to_threshold
-                best_eval, last_eval = summary.eval_reward, summary.final_eval_reward
-                best_episode = summary.best_eval_episode
+        # every seed of a reward is one trial of a sweep on local Ray (docs/sweep.md):
+        # --cpus-per-trial = --threads, so the trials are the runs vinci train would train
+        spec = sweep_spec(reward, budget, args.seeds, args.threads, args.model)
+        sweep_dir = args.runs / reward
+        if not args.reuse:
+            t0 = time.perf_counter()
+            done = run_sweep(spec, sweep_dir, resume=(sweep_dir / "sweep.json").is_file())
+            print(f"{reward}: sweep of {len(args.seeds)} seeds in "
+                  f"{time.perf_counter() - t0:.1f} s", flush=True)
+            if done.interrupted:
+                raise SystemExit(f"{reward}: interrupted; run again to finish the sweep")
+        for trial in plan(spec):
+            seed, run_dir = trial.seed, sweep_dir / "trials" / trial.name
+            summary = json.loads((run_dir / "summary.json").read_text())
+            curve = [float(r["final_reward"]) for r in read_metrics(run_dir / "metrics.csv")]
+            final, first = summary["final_reward"], summary["episodes_to_threshold"]
+            best_eval, last_eval = summary["eval_reward"], summary.get("final_eval_reward")
+            best_episode, wall = summary.get("best_eval_episode"), summary["wall_s"]
             curves[seed] = curve
             agent = load_agent(run_dir)  # the best greedy evaluation's actor
             env = render_env(agent.config)

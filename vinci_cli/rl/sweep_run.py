@@ -16,7 +16,9 @@ import logging
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -200,10 +202,16 @@ def _tune(spec: SweepSpec, sweep_dir: Path, rows: dict[str, TrialRow],
                              callbacks=[callback],
                              failure_config=tune.FailureConfig(max_failures=0))
         tuner = tune.Tuner(trainable, param_space=space, tune_config=config, run_config=run)
+        # Tune turns the first Ctrl-C into a graceful stop and restores the handler only
+        # then; an interrupt that bypasses it would leave its handler installed
+        handler = signal.getsignal(signal.SIGINT)
         try:
             tuner.fit()
         except KeyboardInterrupt:
             return True
+        finally:
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, handler)
         return False
     finally:
         if started:
