@@ -116,9 +116,27 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path, *, address: str | None = N
                 for name, entry in index.items()}
         for r in rows.values():
             _refresh(sweep_dir, r)
+            if resume:
+                _wait_unlocked(sweep_dir / "trials" / r.name)
         t0 = time.perf_counter()
         interrupted = _tune(spec, sweep_dir, rows, index, address, on_update)
         return _finish(spec, sweep_dir, rows, interrupted, time.perf_counter() - t0)
+
+
+def _wait_unlocked(run_dir: Path, timeout: float = 30.0) -> None:
+    """Wait while a trial of the interrupted session (a Ray worker still exiting) holds the
+    trial's lock; FolderInUseError after ``timeout`` seconds."""
+    if not run_dir.is_dir():
+        return
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with folders.lock(run_dir, option="--resume"):
+                return
+        except folders.FolderInUseError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
 
 
 def _row(spec: SweepSpec, setting: dict[str, Any], seed: int) -> TrialRow:
@@ -176,8 +194,11 @@ def _tune(spec: SweepSpec, sweep_dir: Path, rows: dict[str, TrialRow],
                                           logging_level=logging.ERROR)
             if address:
                 ray.init(address=address, **kwargs)
-            else:
-                ray.init(num_cpus=os.cpu_count() or 1, _temp_dir=str(temp / "ray"), **kwargs)
+            else:  # the workers import the Vinci this process runs, not another install
+                here = str(Path(__file__).resolve().parents[2])
+                path = os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)
+                ray.init(num_cpus=os.cpu_count() or 1, _temp_dir=str(temp / "ray"),
+                         runtime_env={"env_vars": {"PYTHONPATH": path}}, **kwargs)
             started = True
         settings = settings_of(spec) if spec.search != "optuna" else []
         trainable = tune.with_resources(
