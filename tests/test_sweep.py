@@ -247,3 +247,23 @@ def test_interrupt_then_resume(runner, ray_free, tmp_path: Path, tiny_toml: Path
     bad = runner.invoke(app, ["sweep", "--resume", str(out), "--seeds", "0"])
     assert bad.exit_code == 2 and "drop --seeds" in bad.stderr
 
+
+
+def test_optuna_repeats_each_setting_at_every_seed(runner, ray_free, tmp_path: Path,
+                                                   tiny_toml: Path) -> None:
+    pytest.importorskip("optuna")
+    out = tmp_path / "sw"
+    res = runner.invoke(app, ["sweep", "--config", str(tiny_toml), "--seeds", "0-1",
+                              "--search", "optuna", "--samples", "2", "--episodes", "2",
+                              "--sample", "ddpg.tau=loguniform:0.001:0.1",
+                              "--run-dir", str(out)])
+    assert res.exit_code == 0, res.output
+    rows = _results(out)
+    assert len(rows) == 4 and {r["status"] for r in rows} == {"done"}
+    by_setting: dict[str, set[str]] = {}
+    for r in rows:
+        by_setting.setdefault(r["setting"], set()).add(r["seed"])
+    assert len(by_setting) == 2 and all(s == {"0", "1"} for s in by_setting.values())
+    for trial in (out / "trials").iterdir():
+        tau = json.loads((trial / "config.json").read_text())["ddpg"]["tau"]
+        assert 0.001 <= tau <= 0.1
