@@ -209,7 +209,7 @@ def _tune(spec: SweepSpec, sweep_dir: Path, rows: dict[str, TrialRow],
             from ray.tune.search.optuna import OptunaSearch
 
             searcher = Repeater(OptunaSearch(metric=spec.metric, mode="max",
-                                             seed=derive_seed(0x0E7A, len(spec.seeds))),
+                                             seed=derive_seed(0x0E7A, len(spec.seeds)) % 2**32),
                                 repeat=len(spec.seeds), set_index=True)
             space = _space(tune, spec)
             config = tune.TuneConfig(search_alg=searcher,
