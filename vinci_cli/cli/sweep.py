@@ -175,7 +175,7 @@ def register(app: typer.Typer) -> None:
         console.print(f"{done} of {len(result.rows)} trials done"
                       + (f", {failed} failed" if failed else "")
                       + f" in {result.wall_s:.1f} s → {result.sweep_dir}/results.csv, "
-                      "summary.json, curves.png", markup=False)
+                      "summary.json, curves.png", markup=False, soft_wrap=True)
         if result.interrupted:
             err_console.print(f"interrupted: finished trials are kept; continue with "
                               f"vinci sweep --resume {result.sweep_dir}", markup=False)
