@@ -35,18 +35,22 @@ def main() -> None:
     trials = plan(spec)
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         t0 = time.perf_counter()
-        sequential = {t.name: train(t.config, Path(tmp) / "seq" / t.name).final_reward
-                      for t in trials}
+        runs = {t.name: train(t.config, Path(tmp) / "seq" / t.name) for t in trials}
         seq_s = time.perf_counter() - t0
+        sequential = {n: s.final_reward for n, s in runs.items()}
         t0 = time.perf_counter()
         result = run_sweep(spec, Path(tmp) / "sweep")
         sweep_s = time.perf_counter() - t0
         swept = {r.name: r.summary.get("final_reward") for r in result.rows}
+        trial_s = {"sequential": [round(s.wall_s, 1) for s in runs.values()],
+                   "sweep": [round(float(r.summary.get("wall_s") or 0), 1)
+                             for r in result.rows]}
     same = all(abs(sequential[n] - swept[n]) < 1e-6 for n in sequential)
     out = {"trials": len(trials), "episodes": args.episodes,
            "max_strokes": trials[0].config.env.max_strokes,
            "sequential_s": round(seq_s, 1), "sweep_s": round(sweep_s, 1),
-           "ratio": round(sweep_s / seq_s, 2), "same_results": same}
+           "ratio": round(sweep_s / seq_s, 2), "same_results": same,
+           "trial_train_s": trial_s}
     print(json.dumps(out))
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
