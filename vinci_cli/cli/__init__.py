@@ -19,6 +19,7 @@ from vinci_cli.cli import (
     rewards,
     score,
     studio,
+    sweep,
     torrance,
     train,
 )
@@ -56,7 +57,7 @@ def root(
     common.STATE.verbose = verbose
 
 
-for module in (draw, score, models, pretrain, train, rewards, torrance, studio):
+for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio):
     module.register(app)
 
 
