@@ -13,6 +13,21 @@ SHARED = Path(os.environ.get("VINCI_SHARED", ROOT.parent / "shared"))
 SHARED_MODELS = SHARED / "models" / "sketch-rnn-js"
 SHARED_DATA = SHARED / "data" / "sketch-rnn"
 
+# a tiny, fast run configuration for CLI tests (no encoder model, a 16-unit LSTM)
+TINY_TOML = """
+[env]
+max_strokes = 10
+encoder = "none"
+[ddpg]
+dec_rnn_size = 16
+num_mixture = 3
+[train]
+threads = 1
+checkpoint_every = 1
+batch_size = 8
+learning_starts = 8
+"""
+
 requires_shared = pytest.mark.skipif(
     not SHARED_MODELS.is_dir() or not SHARED_DATA.is_dir(),
     reason=f"needs the shared models and data sets at {SHARED} (absent here)",

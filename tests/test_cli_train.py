@@ -8,22 +8,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import TINY_TOML
 from vinci_cli.cli import app
 
-# a tiny, fast configuration (no encoder model needed)
-TOML = """
-[env]
-max_strokes = 10
-encoder = "none"
-[ddpg]
-dec_rnn_size = 16
-num_mixture = 3
-[train]
-threads = 1
-checkpoint_every = 1
-batch_size = 8
-learning_starts = 8
-"""
+TOML = TINY_TOML
 
 
 @pytest.fixture

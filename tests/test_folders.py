@@ -16,6 +16,7 @@ import pytest
 import torch
 from safetensors.torch import load, save
 
+from tests.conftest import TINY_TOML
 from tests.test_pretrain import TINY as TINY_RNN
 from tests.test_pretrain import _cfg
 from tests.test_trainer import tiny
@@ -29,19 +30,7 @@ from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
 from vinci_cli.rl.trainer import train
 from vinci_cli.sketch.doodles import make_doodles
 
-TOML = """
-[env]
-max_strokes = 10
-encoder = "none"
-[ddpg]
-dec_rnn_size = 16
-num_mixture = 3
-[train]
-threads = 1
-checkpoint_every = 1
-batch_size = 8
-learning_starts = 8
-"""
+TOML = TINY_TOML
 PRETRAIN_ARGS = ["--data", "shapes", "--doodles-train", "40", "--enc-rnn-size", "8",
                  "--dec-rnn-size", "16", "--z-size", "4", "--num-mixture", "3",
                  "--batch-size", "10", "--steps", "2", "--seed", "1", "--device", "cpu"]

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import TINY_TOML
 from vinci_cli.cli import app
 from vinci_cli.errors import InputError, PluginError
 from vinci_cli.rewards import guard
@@ -24,19 +25,7 @@ from vinci_cli.rewards.registry import RewardSpecError, load_reward, probe_sketc
 from vinci_cli.rl.config import load_run_config
 from vinci_cli.rl.trainer import load_agent
 
-TOML = """
-[env]
-max_strokes = 10
-encoder = "none"
-[ddpg]
-dec_rnn_size = 16
-num_mixture = 3
-[train]
-threads = 1
-checkpoint_every = 1
-batch_size = 8
-learning_starts = 8
-"""
+TOML = TINY_TOML
 
 
 def _snapshot(root: Path) -> dict[str, bytes]:
