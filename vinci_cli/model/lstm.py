@@ -176,6 +176,39 @@ class LSTMCell(nn.Module):
     ) -> LSTMState:
         return self.recur(self.input_projection(x), state, generator)
 
+    @property
+    def fusable(self) -> bool:
+        """Whether :meth:`sequence` can run on torch's fused kernel (no layer norm, and no
+        recurrent dropout in training mode: the kernel has neither)."""
+        return not self.layer_norm and (self.keep_prob >= 1.0 or not self.training)
+
+    def sequence(self, x: Tensor, state: LSTMState) -> tuple[Tensor, LSTMState]:
+        """Run a whole batch-first sequence ``x (B, T, input)`` from ``state``.
+
+        The same update as :meth:`recur` step by step, but on ``torch.lstm`` (one C++/cuDNN
+        call instead of T Python steps: the speed of pre-training). Its gate order is
+        (i, f, g, o) with no forget bias, so the TF blocks (i, j, f, o) are permuted and the
+        forget bias folded into the bias; autograd flows back through the permutation.
+        Returns all h ``(B, T, H)`` and the final state. Needs :attr:`fusable`.
+        """
+        if not self.fusable:
+            raise ValueError("this LSTM cell has layer norm or active recurrent dropout")
+        hidden = self.hidden_size
+
+        def reorder(w: Tensor) -> Tensor:  # (..., 4H) i, j, f, o → i, f, j, o
+            i, j, f, o = w.split(hidden, dim=-1)
+            return torch.cat([i, f, j, o], dim=-1)
+
+        bias = self.bias if self.bias is not None else x.new_zeros(4 * hidden)
+        i, j, f, o = bias.split(hidden)
+        b = torch.cat([i, f + self.forget_bias, j, o])
+        params = [reorder(self.weight_ih).t(), reorder(self.weight_hh).t(), b, torch.zeros_like(b)]
+        out, h, c = torch.lstm(
+            x, (state.h.unsqueeze(0).contiguous(), state.c.unsqueeze(0).contiguous()),
+            params, True, 1, 0.0, self.training, False, True,
+        )
+        return out, LSTMState(h[0], c[0])
+
     def zero_state(self, batch: int, device: torch.device | None = None) -> LSTMState:
         device = device or self.weight_hh.device
         zeros = torch.zeros(batch, self.hidden_size, device=device, dtype=self.weight_hh.dtype)

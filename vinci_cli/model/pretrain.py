@@ -49,6 +49,7 @@ from vinci_cli.model.pretrain_data import (
     prepare,
     steps_per_epoch,
 )
+from vinci_cli.model.classes import bind_class
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
 from vinci_cli.seeding import derive_seed, torch_generator
@@ -200,7 +201,8 @@ def batch_losses(
     carry nothing to learn) are left out of L_p.
     """
     x5, lengths = _tensors(batch, device)
-    out = model.losses(x5, lengths, generator)
+    labels = None if batch.labels is None else torch.from_numpy(batch.labels).to(device)
+    out = model.losses(x5, lengths, generator, labels=labels)
     k = x5.shape[1] / n_max
     return Losses(out.recon * k, out.kl, out.offset * k, out.pen * k)
 
@@ -215,10 +217,12 @@ def evaluate(
     step: int,
     device: torch.device,
     pixels: Sketches | None = None,
+    labels: NDArray[np.int64] | None = None,
 ) -> dict[str, float]:
     """Validation: mean recon, KL and weighted loss over ``sketches`` (no augmentation),
     and the per-step pixel NLL of ``vinci score`` on ``pixels`` (the same sketches in
-    pixels) when given. z is sampled with a generator fixed by ``cfg.seed``."""
+    pixels) when given (a class model scores each sketch as its own class). z is sampled
+    with a generator fixed by ``cfg.seed``."""
     was_training = model.training
     model.eval()
     gen = torch.Generator(device=device)
@@ -229,7 +233,7 @@ def evaluate(
     for lo in range(0, n, cfg.batch_size):
         idx = by_length[lo : lo + cfg.batch_size]
         out = batch_losses(
-            model, make_batch(sketches, idx, max_len, cfg, None), max_len, device, gen
+            model, make_batch(sketches, idx, max_len, cfg, None, labels), max_len, device, gen
         )
         for key in totals:
             totals[key] += float(getattr(out, key)) * len(idx)
@@ -238,7 +242,12 @@ def evaluate(
     result["loss"] = result["recon"] + w * max(result["kl"], cfg.kl_tolerance)
     if not model.config.conditional:
         result["loss"] = result["recon"]
-    if pixels is not None:
+    if pixels is not None and labels is not None and model.config.classes:
+        nll = [sketch_nll(bind_class(model, int(k)), [p for p, c in zip(pixels, labels,
+                                                                     strict=True) if c == k])
+               for k in np.unique(labels)]
+        result["nll"] = float(np.mean(np.concatenate([n[0] for n in nll])))
+    elif pixels is not None:
         result["nll"] = float(np.mean(sketch_nll(model, list(pixels))))
     model.train(was_training)
     return result
@@ -327,9 +336,13 @@ class Pretrainer:
         # The valid split in pixels (clipped and filtered) for the vinci-score NLL.
         self.valid_pixels = [S.denormalise(s, prep.scale_factor) for s in prep.splits.valid]
         self.requested_config = model_config
+        # labelled data (teacher samples) make a class-conditional model of its classes
         self.model_config = replace(
-            model_config, scale_factor=prep.scale_factor, max_seq_len=prep.max_len
+            model_config, scale_factor=prep.scale_factor, max_seq_len=prep.max_len,
+            classes=prep.splits.classes if prep.splits.labels is not None else (),
         )
+        labels = prep.splits.labels
+        self.train_labels, self.valid_labels = (labels[0], labels[1]) if labels else (None, None)
         self.model = _build_model(self.model_config, cfg.seed).to(device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate)
         self.step = 0
@@ -475,7 +488,7 @@ class Pretrainer:
             )
         idx = self._epoch[1][k]
         rng = np.random.default_rng(derive_seed(cfg.seed, 2, step))
-        batch = make_batch(train, idx, self.prep.max_len, cfg, rng)
+        batch = make_batch(train, idx, self.prep.max_len, cfg, rng, self.train_labels)
         gen = torch.Generator(device=self.device)
         gen.manual_seed(derive_seed(cfg.seed, 4, step))
         lr, w = learning_rate(cfg, step), kl_weight(cfg, step)
@@ -517,6 +530,7 @@ class Pretrainer:
             self.step,
             self.device,
             self.valid_pixels,
+            self.valid_labels,
         )
         self.last_valid = result
         self.rows.append(

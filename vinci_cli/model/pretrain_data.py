@@ -23,6 +23,7 @@ from vinci_cli.model.pretrain_config import PretrainConfig
 from vinci_cli.sketch import formats as vdata
 from vinci_cli.sketch import strokes as S
 from vinci_cli.sketch.doodles import doodle_dataset
+from vinci_cli.sketch.labelled import is_labelled_file, load_labelled
 
 SHAPES = "shapes"
 """The ``--data`` value that trains on Vinci's own procedural doodles."""
@@ -31,15 +32,25 @@ Sketches = list[NDArray[np.float32]]
 
 
 class Splits(NamedTuple):
-    """Stroke-3 sketches per split (pixels, or model units after :func:`prepare`)."""
+    """Stroke-3 sketches per split (pixels, or model units after :func:`prepare`), and for a
+    labelled set (:mod:`vinci_cli.sketch.labelled`) the class of each sketch."""
 
     train: Sketches
     valid: Sketches
     test: Sketches
+    labels: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None = None
+    """Class indices per split (train, valid, test), or None for unlabelled data."""
+    classes: tuple[str, ...] = ()
+    """The class names ``labels`` index."""
+
+    @property
+    def sketches(self) -> tuple[Sketches, Sketches, Sketches]:
+        return self.train, self.valid, self.test
 
 
 def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
-    """Read ``spec``: ``shapes`` (generated doodles), a ``.npz`` or a ``.ndjson`` file.
+    """Read ``spec``: ``shapes`` (generated doodles), a ``.npz`` (a sketch-rnn data set or a
+    labelled set, e.g. teacher samples from ``vinci pretrain-data``) or a ``.ndjson`` file.
 
     An ``.ndjson`` file has no splits: a permutation derived from ``cfg.seed`` sends 90 % of
     its drawings to train and 5 % each to valid and test.
@@ -53,7 +64,11 @@ def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
         )
     path = Path(text)
     suffix = path.suffix.lower()
-    if suffix == ".npz":
+    if is_labelled_file(path):
+        ls = load_labelled(path)
+        out = Splits(ls.train.sketches, ls.valid.sketches, ls.test.sketches,
+                     (ls.train.labels, ls.valid.labels, ls.test.labels), ls.classes)
+    elif suffix == ".npz":
         splits = vdata.load_npz(path)
         out = Splits(splits["train"], splits["valid"], splits["test"])
     elif suffix == ".ndjson":
@@ -88,18 +103,24 @@ def prepare(splits: Splits, max_seq_len: int, offset_limit: float) -> Prepared:
     ``max_len`` (N_max, the padded length) is the longest kept sketch, as in magenta.
     """
 
-    def keep(sketches: Sketches) -> Sketches:
-        return [S.clip_offsets(s, offset_limit) for s in sketches if 0 < len(s) <= max_seq_len]
+    def keep(k: int) -> tuple[Sketches, NDArray[np.int64]]:
+        sketches = splits.sketches[k]
+        ok = [i for i, s in enumerate(sketches) if 0 < len(s) <= max_seq_len]
+        labels = splits.labels[k][ok] if splits.labels is not None else np.zeros(len(ok), int)
+        return [S.clip_offsets(sketches[i], offset_limit) for i in ok], labels
 
-    kept = Splits(keep(splits.train), keep(splits.valid), keep(splits.test))
-    dropped = sum(map(len, splits)) - sum(map(len, kept))
+    parts = [keep(k) for k in range(3)]
+    labels = tuple(p[1] for p in parts) if splits.labels is not None else None
+    kept = Splits(*(p[0] for p in parts), labels, splits.classes)  # type: ignore[arg-type]
+    dropped = sum(map(len, splits.sketches)) - sum(map(len, kept.sketches))
     if not kept.train or not kept.valid:
         raise DataFormatError(
             f"no training or validation sketch has 1..{max_seq_len} rows (--max-seq-len)"
         )
     scale = S.dataset_scale_factor(kept.train)
-    norm = Splits(*([S.normalise(s, scale) for s in split] for split in kept))
-    max_len = max(len(s) for split in kept for s in split)
+    norm = Splits(*([S.normalise(s, scale) for s in split] for split in kept.sketches),
+                  kept.labels, kept.classes)  # type: ignore[call-arg]
+    max_len = max(len(s) for split in kept.sketches for s in split)
     return Prepared(norm, scale, max_len, dropped)
 
 
@@ -141,10 +162,12 @@ def augment_strokes(
 
 
 class SketchBatch(NamedTuple):
-    """A padded stroke-5 batch of targets and the real lengths (rows before the end)."""
+    """A padded stroke-5 batch of targets, the real lengths (rows before the end) and, for
+    labelled data, each sketch's class."""
 
     x5: NDArray[np.float32]
     lengths: NDArray[np.int64]
+    labels: NDArray[np.int64] | None = None
 
 
 def pad_batch(sketches: Sequence[NDArray[np.float32]], max_len: int) -> SketchBatch:
@@ -167,8 +190,10 @@ def make_batch(
     max_len: int,
     cfg: PretrainConfig,
     rng: np.random.Generator | None,
+    labels: NDArray[np.int64] | None = None,
 ) -> SketchBatch:
-    """Augmented (``rng`` given) or plain (``rng`` None) padded batch of ``indices``."""
+    """Augmented (``rng`` given) or plain (``rng`` None) padded batch of ``indices``
+    (with their entries of ``labels``, when given)."""
     chosen = []
     for i in indices:
         s = sketches[int(i)]
@@ -178,7 +203,10 @@ def make_batch(
         chosen.append(s)
     # Pad to the batch's own longest sketch + one end token (never beyond N_max); the
     # loss is rescaled to N_max by :func:`vinci_cli.model.pretrain.batch_losses`.
-    return pad_batch(chosen, min(max_len, max(len(c) for c in chosen) + 1))
+    batch = pad_batch(chosen, min(max_len, max(len(c) for c in chosen) + 1))
+    if labels is None:
+        return batch
+    return batch._replace(labels=np.asarray(labels)[np.asarray(indices, dtype=np.int64)])
 
 
 def steps_per_epoch(n_train: int, batch_size: int) -> int:

@@ -82,6 +82,14 @@ class SketchRNNConfig:
     """Constant added to the forget-gate pre-activation (TensorFlow BasicLSTMCell: 1.0)."""
     scale_factor: float = 1.0
     """Pixels per model unit: sketches are divided by it on the way in."""
+    classes: tuple[str, ...] = ()
+    """Class names of a class-conditional model (empty: one class, as in Ha & Eck). The
+    paper's models each know one class; with classes, a learned class embedding is
+    concatenated to z in the decoder's initial state and in its input at every step, so
+    one model draws many classes (the source paper names multi-class drawing as
+    Sketch-RNN's weak point)."""
+    class_size: int = 32
+    """Size of the class embedding (used only with ``classes``)."""
 
     def __post_init__(self) -> None:
         for name in ("enc_rnn_size", "dec_rnn_size", "z_size", "num_mixture", "max_seq_len"):
@@ -96,8 +104,23 @@ class SketchRNNConfig:
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+        object.__setattr__(self, "classes", tuple(self.classes))
+        if self.classes:
+            if not self.conditional:
+                raise ValueError("class-conditional models need conditional = true (a VAE)")
+            if len(set(self.classes)) != len(self.classes) or not all(
+                isinstance(c, str) and c for c in self.classes
+            ):
+                raise ValueError("classes must be distinct non-empty names")
+            if not isinstance(self.class_size, int) or self.class_size < 1:
+                raise ValueError(f"class_size must be a positive integer, got {self.class_size!r}")
         if not (math.isfinite(self.scale_factor) and self.scale_factor > 0):
             raise ValueError(f"scale_factor must be a positive number, got {self.scale_factor!r}")
+
+    @property
+    def cond_size(self) -> int:
+        """Width of the decoder's conditioning vector: z, then the class embedding."""
+        return (self.z_size if self.conditional else 0) + (self.class_size if self.classes else 0)
 
     @property
     def output_size(self) -> int:
@@ -207,6 +230,15 @@ class Encoder(nn.Module):
         if lengths.min() < 1:
             raise ValueError("every sketch to encode needs at least one row")
         fw, bw = self.fw, self.bw
+        if fw.fusable and bw.fusable:
+            # torch's fused kernel, one call per direction; each direction's h at its own
+            # last row (padding after it never reaches that h).
+            zero = fw.zero_state(x5.shape[0], x5.device)
+            last = (lengths - 1)[:, None, None].expand(-1, 1, fw.hidden_size)
+            h_fw = fw.sequence(x5, zero)[0].gather(1, last)[:, 0]
+            h_bw = bw.sequence(_reverse_padded(x5, lengths), zero)[0].gather(1, last)[:, 0]
+            h = torch.cat([h_fw, h_bw], dim=-1)
+            return EncoderOutput(self.mu(h), self.presig(h))
         xs = torch.stack([x5, _reverse_padded(x5, lengths)])  # (2, B, T, 5)
         xw = xs @ torch.stack([fw.weight_ih, bw.weight_ih])[:, None]  # (2, B, T, 4H)
         if fw.bias is not None and bw.bias is not None:
@@ -244,7 +276,7 @@ class Decoder(nn.Module):
     def __init__(self, config: SketchRNNConfig, init: bool = True) -> None:
         super().__init__()
         size = config.dec_rnn_size
-        in_size = 5 + (config.z_size if config.conditional else 0)
+        in_size = 5 + config.cond_size
         self.cell = LSTMCell(
             in_size,
             size,
@@ -253,7 +285,7 @@ class Decoder(nn.Module):
             keep_prob=config.recurrent_dropout_keep_prob,
             init=init,
         )
-        self.init = nn.Linear(config.z_size, 2 * size) if config.conditional else None
+        self.init = nn.Linear(config.cond_size, 2 * size) if config.conditional else None
         self.output = nn.Linear(size, config.output_size)
 
 
@@ -279,6 +311,11 @@ class SketchRNN(nn.Module):
         """Free-form provenance (name, source, training notes); saved in config.json."""
         self.encoder = Encoder(self.config, init=False) if self.config.conditional else None
         self.decoder = Decoder(self.config, init=False)
+        self.class_embedding = (
+            nn.Embedding(len(self.config.classes), self.config.class_size)
+            if self.config.classes
+            else None
+        )
         if init_weights:
             self.reset_parameters(generator)
 
@@ -294,6 +331,8 @@ class SketchRNN(nn.Module):
                     bound = 1.0 / math.sqrt(module.in_features)
                     nn.init.uniform_(module.weight, -bound, bound, generator=generator)
                     nn.init.uniform_(module.bias, -bound, bound, generator=generator)
+                elif isinstance(module, nn.Embedding):  # N(0, 1), torch's default
+                    nn.init.normal_(module.weight, generator=generator)
 
     # -- pieces ---------------------------------------------------------------------
 
@@ -308,6 +347,31 @@ class SketchRNN(nn.Module):
         if self.encoder is None:
             raise ValueError("this Sketch-RNN is unconditional (decoder only); it has no encoder")
         return self.encoder(x5, lengths, generator)
+
+    def label_index(self, name: str) -> int:
+        """The index of class ``name`` (ValueError naming the known classes)."""
+        try:
+            return self.config.classes.index(name)
+        except ValueError:
+            known = ", ".join(self.config.classes) or "none: this model has no classes"
+            raise ValueError(f"unknown class {name!r} (known: {known})") from None
+
+    def condition(self, z: Tensor | None, labels: Tensor | None = None) -> Tensor | None:
+        """The decoder's conditioning vector: ``z`` then the class embedding of ``labels``.
+
+        Every decoder method's ``z`` argument takes this vector; for a model without
+        classes it is ``z`` itself.
+        """
+        if self.class_embedding is None:
+            if labels is not None:
+                raise ValueError("this Sketch-RNN has no classes")
+            return z
+        if labels is None:
+            raise ValueError("a class-conditional Sketch-RNN needs class labels")
+        if z is None:
+            raise ValueError("a conditional Sketch-RNN needs z")
+        labels = torch.as_tensor(labels, device=self.device, dtype=torch.long)
+        return torch.cat([z, self.class_embedding(labels).expand(z.shape[0], -1)], dim=-1)
 
     @staticmethod
     def reparameterize(enc: EncoderOutput, generator: torch.Generator | None = None) -> Tensor:
@@ -385,7 +449,14 @@ class SketchRNN(nn.Module):
             state = self.initial_state(z, batch)
         keep_in = self.config.input_dropout_keep_prob if self.training else 1.0
         keep_out = self.config.output_dropout_keep_prob if self.training else 1.0
-        xw = self._x_projection(dropout(inputs, keep_in, generator), self._z_projection(z))
+        inputs = dropout(inputs, keep_in, generator)
+        cell = self.decoder.cell
+        if cell.fusable:
+            full = inputs if z is None else torch.cat(
+                [inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], dim=-1)
+            h, state = cell.sequence(full, state)
+            return self.decoder.output(dropout(h, keep_out, generator)), state
+        xw = self._x_projection(inputs, self._z_projection(z))
         hs = []
         for xw_t in xw.unbind(1):  # unbind: O(T) backward (see Encoder.forward)
             state = self.decoder.cell.recur(xw_t, state, generator)
@@ -399,12 +470,13 @@ class SketchRNN(nn.Module):
         lengths: Tensor,
         generator: torch.Generator | None = None,
         sample_z: bool = True,
+        labels: Tensor | None = None,
     ) -> ForwardOutput:
         """Teacher-forced pass over normalised stroke-5 targets ``x5 (B, T, 5)``.
 
         The decoder reads the start token then ``x5[:, :-1]``; conditional models encode
         ``x5`` (first ``lengths`` rows) and use ``z = mu + σ·ε`` (or ``mu`` when
-        ``sample_z`` is False).
+        ``sample_z`` is False); class-conditional models also take the class ``labels (B,)``.
         """
         batch = x5.shape[0]
         mu = presig = z = None
@@ -414,11 +486,15 @@ class SketchRNN(nn.Module):
         start = torch.zeros(batch, 1, 5, device=x5.device, dtype=x5.dtype)
         start[:, :, 2] = 1.0
         inputs = torch.cat([start, x5[:, :-1]], dim=1)
-        output, _ = self.decode(inputs, z, generator=generator)
+        output, _ = self.decode(inputs, self.condition(z, labels), generator=generator)
         return ForwardOutput(output, mu, presig, z)
 
     def losses(
-        self, x5: Tensor, lengths: Tensor, generator: torch.Generator | None = None
+        self,
+        x5: Tensor,
+        lengths: Tensor,
+        generator: torch.Generator | None = None,
+        labels: Tensor | None = None,
     ) -> Losses:
         """The raw Sketch-RNN loss terms on a padded batch (Ha & Eck eqs. 9–11).
 
@@ -434,7 +510,7 @@ class SketchRNN(nn.Module):
         end = torch.zeros_like(x5)
         end[..., 4] = 1.0
         targets = torch.where(live[..., None], x5, end)
-        out = self(targets, lengths, generator)
+        out = self(targets, lengths, generator, labels=labels)
         m = self.config.num_mixture
         log_p = offset_log_density(out.output, targets[..., 0], targets[..., 1], m)
         offset = -(log_p * live).sum(dim=1) / steps

@@ -1,0 +1,64 @@
+"""Class-conditional Sketch-RNN: one model per class by folding the class into the weights.
+
+A class-conditional decoder reads ``[x, z, e_c]`` (stroke, latent, class embedding) and
+starts from ``tanh(W [z, e_c] + b)``. With the class fixed, the embedding's share of both
+affine maps is a constant, so it folds into their biases:
+``b_ih' = b_ih + e_c · W_ih[5 + Z:]`` and ``b_init' = b_init + W_init[:, Z:] · e_c``. The
+result, :func:`bind_class`, is an ordinary conditional Sketch-RNN of that class, exactly
+equal to the class model for every z, so sampling, ``vinci score``, the likelihood bank,
+the environment's encoder and DDPG's actor initialisation use it unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from vinci_cli.model.sketch_rnn import SketchRNN
+
+
+def has_classes(model: SketchRNN) -> bool:
+    return bool(model.config.classes)
+
+
+@torch.no_grad()
+def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
+    """The one-class model of ``label`` (index or name) folded out of ``model``."""
+    cfg = model.config
+    if not cfg.classes:
+        raise ValueError("this model has no classes to choose from")
+    index = model.label_index(label) if isinstance(label, str) else int(label)
+    if not 0 <= index < len(cfg.classes):
+        raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
+    bound = SketchRNN(replace(cfg, classes=()), metadata={
+        **model.metadata, "name": cfg.classes[index], "class": cfg.classes[index],
+        "class_of": model.metadata.get("name", "class-conditional model")},
+        init_weights=False).to(model.device)
+    src, dst = model.state_dict(), bound.state_dict()
+    emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
+    n_in = 5 + cfg.z_size
+    for key in dst:
+        if key == "decoder.cell.weight_ih":
+            dst[key].copy_(src[key][:n_in])
+        elif key == "decoder.cell.bias":
+            dst[key].copy_(src[key] + emb @ src["decoder.cell.weight_ih"][n_in:])
+        elif key == "decoder.init.weight":
+            dst[key].copy_(src[key][:, : cfg.z_size])
+        elif key == "decoder.init.bias":
+            dst[key].copy_(src[key] + src["decoder.init.weight"][:, cfg.z_size:] @ emb)
+        else:
+            dst[key].copy_(src[key])
+    bound.train(model.training)
+    return bound
+
+
+def all_classes(model: SketchRNN) -> list[SketchRNN]:
+    """One bound model per class, in the model's class order."""
+    return [bind_class(model, k) for k in range(len(model.config.classes))]
+
+
+def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[int]:
+    """``n`` classes drawn uniformly (``vinci draw`` with no ``--class``)."""
+    return [int(k) for k in rng.integers(0, len(model.config.classes), size=n)]

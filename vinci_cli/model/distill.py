@@ -1,0 +1,101 @@
+"""Distillation data: labelled samples of teacher Sketch-RNN decoders.
+
+Knowledge distillation (Hinton et al. 2015) in its sequence form (Kim & Rush 2016): a
+student is trained by maximum likelihood on sequences the teachers generate. Each teacher
+is one class (a sketch-rnn-js ``.gen.json`` decoder, the class named after the file); its
+samples at temperature τ = 1 are draws from the teacher's own distribution (sketch-rnn-js
+sampling, :func:`vinci_cli.model.sampling.sample`), so a student that fits them fits the
+teacher, and sampling the student at τ < 1 behaves as the teacher at the same τ. Samples
+that reach the teacher's ``max_seq_len`` without an end token are unfinished and redrawn.
+
+Every class's samples derive from ``(seed, class index)`` only, so the same command makes
+the same file whatever else runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vinci_cli.errors import InputError
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.sketch_rnn_js import read_gen_json
+from vinci_cli.seeding import derive_seed, torch_generator
+from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
+
+TEACHER_SUFFIX = ".gen.json"
+
+
+def class_name(path: Path) -> str:
+    """A teacher's class: its file name without ``.gen.json`` (``diving_board``)."""
+    return path.name[: -len(TEACHER_SUFFIX)]
+
+
+def teacher_files(directory: str | Path) -> list[Path]:
+    """The ``*.gen.json`` teachers of ``directory``, sorted by class name."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputError(f"--teachers {d}: no such folder")
+    files = sorted(d.glob(f"*{TEACHER_SUFFIX}"), key=lambda p: class_name(p))
+    if not files:
+        raise InputError(f"--teachers {d}: holds no {TEACHER_SUFFIX} model")
+    return files
+
+
+def _draw(model, n: int, temperature: float, seed: int, batch: int) -> list[np.ndarray]:
+    """``n`` finished samples (each ended before ``max_seq_len``)."""
+    out: list[np.ndarray] = []
+    limit = model.config.max_seq_len
+    round_ = 0
+    while len(out) < n:
+        gen = torch_generator(derive_seed(seed, round_))
+        got = sample(model, batch, temperature=temperature, max_len=limit, generator=gen)
+        out += [s for s in got if 1 < len(s) < limit]
+        round_ += 1
+        if round_ > 50 + 4 * n // batch:
+            raise InputError(f"teacher {model.metadata.get('name')}: too few finished samples")
+    return out[:n]
+
+
+def teacher_samples(
+    directory: str | Path,
+    per_class: int,
+    *,
+    valid_per_class: int = 100,
+    test_per_class: int = 0,
+    temperature: float = 1.0,
+    seed: int = 0,
+    batch: int = 500,
+    device: str | torch.device = "cpu",
+    on_class: Callable[[int, int, str], None] | None = None,
+) -> LabelledSet:
+    """Sample every teacher of ``directory``: ``per_class`` train, ``valid_per_class``
+    validation and ``test_per_class`` test sketches per class (stroke-3, pixels).
+
+    ``on_class(done, total, name)`` is called after each class (progress).
+    """
+    if per_class < 1 or valid_per_class < 1 or test_per_class < 0:
+        raise InputError("--per-class and --valid-per-class must be positive")
+    files = teacher_files(directory)
+    classes = tuple(class_name(f) for f in files)
+    parts: dict[str, tuple[list[np.ndarray], list[int]]] = {k: ([], []) for k in
+                                                           ("train", "valid", "test")}
+    counts = {"train": per_class, "valid": valid_per_class, "test": test_per_class}
+    for index, path in enumerate(files):
+        model = read_gen_json(path).to(device)
+        for k, (name, count) in enumerate(counts.items()):
+            if count == 0:
+                continue
+            got = _draw(model, count, temperature, derive_seed(seed, 11, index, k),
+                        min(batch, max(count, 50)))
+            parts[name][0].extend(got)
+            parts[name][1].extend([index] * len(got))
+        if on_class is not None:
+            on_class(index + 1, len(files), classes[index])
+    return LabelledSet(
+        classes,
+        *(LabelledSplit(sk, np.asarray(lab, dtype=np.int64)) for sk, lab in parts.values()),
+    )
