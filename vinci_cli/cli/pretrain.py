@@ -21,6 +21,7 @@ _MODEL_FIELDS = (
     "num_mixture",
     "max_seq_len",
     "recurrent_dropout_keep_prob",
+    "class_size",
 )
 _TRAIN_FIELDS = (
     "batch_size",
@@ -108,6 +109,54 @@ def _preparing(data: str, doodles: int, shapes: str) -> Any:
 
 
 def register(app: typer.Typer) -> None:
+    @app.command("pretrain-data")
+    def pretrain_data_cmd(
+        teachers: Annotated[
+            Path,
+            typer.Option("--teachers", metavar="DIR",
+                         help="Folder of sketch-rnn-js CLASS.gen.json decoders (one class each)."),
+        ],
+        out: Annotated[
+            Path, typer.Option("--out", "-o", metavar="FILE.npz", help="The labelled set to write.")
+        ],
+        per_class: Annotated[
+            int, typer.Option(help="Training samples per class.")
+        ] = 4000,
+        valid_per_class: Annotated[
+            int, typer.Option(help="Validation samples per class.")
+        ] = 100,
+        temperature: Annotated[
+            float, typer.Option(help="Sampling temperature (1.0: the teachers' own distribution).")
+        ] = 1.0,
+        seed: Annotated[int, typer.Option(help="Seeds every class's samples.")] = 0,
+        device: Annotated[
+            DeviceChoice, typer.Option(help="Where the teachers run.")
+        ] = DeviceChoice.auto,
+    ) -> None:
+        """Sample teacher decoders into a labelled set for distillation (`vinci pretrain --data`)."""
+        from vinci_cli.device import resolve_device
+        from vinci_cli.model.distill import teacher_samples
+        from vinci_cli.sketch.labelled import save_labelled
+
+        if out.suffix.lower() != ".npz":
+            raise InputError(f"--out {out}: the labelled set is written as a .npz file")
+        if not (temperature > 0):
+            raise InputError(f"--temperature must be > 0, got {temperature}")
+        dev = resolve_device(device.value)
+        with step_progress("teachers", "{task.fields[name]}", tty_only=False) as progress:
+            task = progress.add_task("teachers", total=None, name="")
+
+            def on_class(done: int, total: int, name: str) -> None:
+                progress.update(task, completed=done, total=total, name=name)
+
+            data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
+                                   temperature=temperature, seed=seed, device=dev,
+                                   on_class=on_class)
+        save_labelled(out, data)
+        console.print(
+            f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "
+            f"samples of {len(data.classes)} classes in {out}", markup=False)
+
     @app.command("pretrain", cls=_PretrainCommand)
     def pretrain_cmd(
         run_dir: Annotated[
@@ -123,7 +172,9 @@ def register(app: typer.Typer) -> None:
         data: Annotated[
             str | None,
             typer.Option(
-                "--data", help="Training data: FILE.npz, FILE.ndjson, or 'shapes' (doodles)."
+                "--data",
+                help="Training data: FILE.npz (a sketch-rnn set, or a labelled set from "
+                "`vinci pretrain-data`: a class-conditional model), FILE.ndjson, or 'shapes'.",
             ),
         ] = None,
         epochs: Annotated[
@@ -146,7 +197,11 @@ def register(app: typer.Typer) -> None:
             int | None, typer.Option(help="Drop sketches longer than this many rows.")
         ] = None,
         recurrent_dropout_keep_prob: Annotated[
-            float | None, typer.Option(help="Recurrent dropout keep probability (1 = off).")
+            float | None, typer.Option(help="Recurrent dropout keep probability (1 = off, and "
+                                       "the fast fused LSTM in training).")
+        ] = None,
+        class_size: Annotated[
+            int | None, typer.Option(help="Class embedding size (labelled data only).")
         ] = None,
         unconditional: Annotated[
             bool, typer.Option("--unconditional", help="Decoder only (no encoder, no z).")

@@ -38,6 +38,7 @@ from safetensors.torch import save as st_save
 
 from vinci_cli import fileio, folders
 from vinci_cli.errors import InputError, TrainingError
+from vinci_cli.model.classes import bind_class
 from vinci_cli.model.pretrain_config import PretrainConfig, kl_weight, learning_rate
 from vinci_cli.model.pretrain_data import (
     SketchBatch,
@@ -49,7 +50,6 @@ from vinci_cli.model.pretrain_data import (
     prepare,
     steps_per_epoch,
 )
-from vinci_cli.model.classes import bind_class
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
 from vinci_cli.seeding import derive_seed, torch_generator

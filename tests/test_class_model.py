@@ -1,0 +1,142 @@
+"""Class-conditional Sketch-RNN: fused LSTM, class binding, labelled data, distillation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vinci_cli.errors import DataFormatError
+from vinci_cli.model import lstm
+from vinci_cli.model.classes import all_classes, bind_class
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import sketch_nll
+from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
+from vinci_cli.sketch.labelled import (
+    LabelledSet,
+    LabelledSplit,
+    is_labelled_file,
+    load_labelled,
+    save_labelled,
+)
+
+CLASSES = ("cat", "dog", "pig")
+
+
+def tiny(keep: float = 1.0, classes: tuple[str, ...] = CLASSES) -> SketchRNN:
+    cfg = SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=12, z_size=4, num_mixture=3,
+                          recurrent_dropout_keep_prob=keep, classes=classes, class_size=3,
+                          max_seq_len=20)
+    return SketchRNN(cfg, generator=torch.Generator().manual_seed(1))
+
+
+def batch() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(2)
+    x5 = torch.zeros(4, 9, 5)
+    x5[..., :2] = torch.randn(4, 9, 2, generator=g)
+    x5[..., 2] = 1.0
+    return x5, torch.tensor([9, 5, 3, 7]), torch.tensor([0, 2, 1, 1])
+
+
+def test_fused_sequence_equals_the_step_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = tiny()
+    model.train()
+    x5, lengths, labels = batch()
+    fused = model.losses(x5, lengths, torch.Generator().manual_seed(3), labels=labels)
+    grads_fused = torch.autograd.grad(fused.recon + fused.kl, list(model.parameters()))
+    monkeypatch.setattr(lstm.LSTMCell, "fusable", property(lambda self: False))
+    stepped = model.losses(x5, lengths, torch.Generator().manual_seed(3), labels=labels)
+    grads_step = torch.autograd.grad(stepped.recon + stepped.kl, list(model.parameters()))
+    assert torch.allclose(fused.recon, stepped.recon, atol=1e-5)
+    assert torch.allclose(fused.kl, stepped.kl, atol=1e-6)
+    for a, b in zip(grads_fused, grads_step, strict=True):
+        assert torch.allclose(a, b, atol=1e-5)
+
+
+def test_recurrent_dropout_is_not_fused() -> None:
+    model = tiny(keep=0.9)
+    model.train()
+    assert not model.decoder.cell.fusable
+    model.eval()
+    assert model.decoder.cell.fusable
+
+
+def test_class_conditioning_changes_the_output() -> None:
+    model = tiny()
+    model.eval()
+    x5, lengths, _ = batch()
+    a = model(x5, lengths, sample_z=False, labels=torch.zeros(4, dtype=torch.long)).output
+    b = model(x5, lengths, sample_z=False, labels=torch.full((4,), 2)).output
+    assert not torch.allclose(a, b)
+    with pytest.raises(ValueError, match="class labels"):
+        model(x5, lengths)
+
+
+def test_bound_class_model_equals_the_class_model() -> None:
+    model = tiny()
+    model.eval()
+    x5, lengths, _ = batch()
+    for k in range(len(CLASSES)):
+        bound = bind_class(model, CLASSES[k])
+        assert bound.config.classes == ()
+        assert bound.metadata["class"] == CLASSES[k]
+        want = model(x5, lengths, sample_z=False, labels=torch.full((4,), k)).output
+        got = bound(x5, lengths, sample_z=False).output
+        assert torch.allclose(want, got, atol=1e-5)
+    with pytest.raises(ValueError, match="unknown class 'cow'"):
+        bind_class(model, "cow")
+
+
+def test_bound_models_sample_and_score() -> None:
+    model = tiny()
+    bound = all_classes(model)
+    sketches = sample(bound[0], 3, generator=torch.Generator().manual_seed(0), max_len=15)
+    assert len(sketches) == 3
+    nll = sketch_nll(bound, sketches)
+    assert nll.shape == (3, 3) and np.isfinite(nll).all()
+
+
+def test_class_config_round_trips(tmp_path) -> None:
+    model = tiny()
+    model.save(tmp_path / "m")
+    back = SketchRNN.load(tmp_path / "m")
+    assert back.config.classes == CLASSES
+    assert back.config == model.config
+    with pytest.raises(ValueError, match="conditional"):
+        SketchRNNConfig(conditional=False, classes=("a",))
+    with pytest.raises(ValueError, match="distinct"):
+        SketchRNNConfig(classes=("a", "a"))
+
+
+def _set() -> LabelledSet:
+    rng = np.random.default_rng(0)
+    def split(n: int) -> LabelledSplit:
+        sk = [np.c_[rng.normal(size=(k, 2)), np.r_[np.zeros(k - 1), 1]].astype(np.float32)
+              for k in rng.integers(2, 9, size=n)]
+        return LabelledSplit(sk, rng.integers(0, 3, size=n).astype(np.int64))
+    return LabelledSet(CLASSES, split(12), split(4), split(0))
+
+
+def test_labelled_set_round_trips(tmp_path) -> None:
+    data = _set()
+    path = save_labelled(tmp_path / "d.npz", data)
+    assert is_labelled_file(path)
+    back = load_labelled(path)
+    assert back.classes == CLASSES
+    for name in ("train", "valid", "test"):
+        a, b = data.split(name), back.split(name)
+        assert np.array_equal(a.labels, b.labels)
+        assert all(np.array_equal(x, y) for x, y in zip(a.sketches, b.sketches, strict=True))
+
+
+def test_labelled_set_rejects_bad_files(tmp_path) -> None:
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, format=np.array("vinci-labelled"), format_version=np.array(1),
+             classes=np.array(["a"]), train_rows=np.zeros((3, 3), np.float32),
+             train_ends=np.array([2, 5]), train_labels=np.array([0, 0]),
+             valid_rows=np.zeros((0, 3), np.float32), valid_ends=np.zeros(0, np.int64),
+             valid_labels=np.zeros(0, np.int64), test_rows=np.zeros((0, 3), np.float32),
+             test_ends=np.zeros(0, np.int64), test_labels=np.zeros(0, np.int64))
+    with pytest.raises(DataFormatError, match="train_ends"):
+        load_labelled(bad)
+    assert not is_labelled_file(tmp_path / "nothing.npz")
