@@ -140,3 +140,79 @@ def test_labelled_set_rejects_bad_files(tmp_path) -> None:
     with pytest.raises(DataFormatError, match="train_ends"):
         load_labelled(bad)
     assert not is_labelled_file(tmp_path / "nothing.npz")
+
+
+# ----------------------------------------------------------------------------- drawing
+
+
+def _saved(tmp_path) -> str:
+    model = tiny()
+    model.save(tmp_path / "classy")
+    return str(tmp_path / "classy")
+
+
+def test_sample_needs_labels_for_a_class_model() -> None:
+    model = tiny()
+    with pytest.raises(ValueError, match="class per sketch"):
+        sample(model, 2, max_len=5)
+    a = sample(model, 2, labels=[0, 0], max_len=8, generator=torch.Generator().manual_seed(0))
+    b = sample(model, 2, labels=[2, 2], max_len=8, generator=torch.Generator().manual_seed(0))
+    assert any(not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_load_model_class_suffix(tmp_path) -> None:
+    from vinci_cli.errors import InputError
+    from vinci_cli.model.store import load_model
+
+    spec = _saved(tmp_path)
+    assert load_model(spec).config.classes == CLASSES
+    bound = load_model(f"{spec}:dog")
+    assert bound.config.classes == () and bound.metadata["class"] == "dog"
+    with pytest.raises(InputError, match="unknown class 'cow'"):
+        load_model(f"{spec}:cow")
+
+
+def test_scoring_refuses_a_whole_class_model() -> None:
+    with pytest.raises(ValueError, match="one class at a time"):
+        sketch_nll(tiny(), [np.array([[1.0, 2.0, 1.0]], np.float32)])
+
+
+def test_draw_blank_page_class_and_random_classes(runner, tmp_path) -> None:
+    import json
+
+    from vinci_cli.cli import app
+
+    spec = _saved(tmp_path)
+    out = tmp_path / "dog.json"
+    res = runner.invoke(app, ["draw", "--model", spec, "--class", "dog", "-n", "3", "--seed",
+                              "1", "--max-len", "12", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    records = json.loads(out.read_text())
+    assert len(records) == 3 and all(r["word"] == "dog" for r in records)
+    out2 = tmp_path / "any.json"
+    res = runner.invoke(app, ["draw", "--model", spec, "-n", "6", "--seed", "1",
+                              "--max-len", "12", "-o", str(out2)])
+    assert res.exit_code == 0, res.output
+    words = {r["word"] for r in json.loads(out2.read_text())}
+    assert words <= set(CLASSES) and len(words) >= 2
+    res = runner.invoke(app, ["draw", "--model", spec, "--class", "cow", "-o", str(out)])
+    assert res.exit_code == 2 and "unknown class 'cow'" in res.output
+
+
+def test_continuation_keeps_the_seed_rows(runner, tmp_path) -> None:
+    import json
+
+    from vinci_cli.cli import app
+
+    spec = _saved(tmp_path)
+    out = tmp_path / "c.json"
+    res = runner.invoke(app, ["draw", "--model", spec, "--seed-shape", "circle", "-n", "2",
+                              "--seed", "3", "--max-len", "10", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    from vinci_cli.sketch.shapes import seed_shape
+
+    seed = seed_shape("circle")
+    for r in json.loads(out.read_text()):
+        rows = np.asarray(r["strokes"], np.float32)
+        assert np.allclose(rows[: len(seed)], seed, atol=1e-4)
+        assert r["word"] in CLASSES

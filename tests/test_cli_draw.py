@@ -147,7 +147,7 @@ def test_seed_options_exclusive_and_required(runner: CliRunner, tmp_path: Path) 
     out = str(tmp_path / "x.png")
     err = _fails(runner, 2, "draw", "--seed-shape", "circle", "--seed-file", str(src), "-o", out)
     assert "--seed-shape" in err and "--seed-file" in err
-    assert "--seed-shape" in _fails(runner, 2, "draw", "-o", out)
+    assert "--seed-shape" in _fails(runner, 1, "draw", "-o", out)  # blank page, no model
     assert "--size" in _fails(runner, 2, "draw", "--seed-file", str(src), "--size", "5",
                               "-o", out)
 

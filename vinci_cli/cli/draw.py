@@ -14,11 +14,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 
 from vinci_cli import limits
 from vinci_cli.cli.common import console, err_console, is_tty, step_progress
-from vinci_cli.errors import InputError
+from vinci_cli.errors import InputError, NotBuiltError
 from vinci_cli.sketch.formats import SketchRecord, read_seed_file
 from vinci_cli.sketch.plotter import PLOTTER_SUFFIXES, PlotStyle, make_plot_style
 from vinci_cli.sketch.render import (
@@ -33,11 +34,14 @@ from vinci_cli.sketch.shapes import DEFAULT_SIZE, seed_shape, seed_shape_names
 
 def read_seed(shape: str | None, seed_file: Path | None, size: float | None,
               points: int | None) -> SketchRecord:
-    """The seed drawing from ``--seed-shape`` or ``--seed-file`` (exactly one of them)."""
+    """The seed drawing from ``--seed-shape`` or ``--seed-file`` (at most one of them); a
+    blank page (no rows) without either."""
     if shape is not None and seed_file is not None:
         raise InputError("give --seed-shape or --seed-file, not both")
     if shape is None and seed_file is None:
-        raise InputError("give --seed-shape NAME or --seed-file FILE (see `vinci draw --help`)")
+        if size is not None or points is not None:
+            raise InputError("--size and --points shape a --seed-shape")
+        return SketchRecord(np.zeros((0, 3), np.float32), 0, {"seed_shape": None})
     if shape is not None:
         # Bounded here to name the options; seed_shape would only name its arguments.
         if size is not None:
@@ -62,9 +66,13 @@ def _seed_alone(seed: SketchRecord, n: int) -> list[SketchRecord]:
 
 def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path | None = None,
              temperature: float | None = None, seed_value: int | None = None,
-             max_len: int | None = None, trust: bool = False) -> list[SketchRecord]:
-    """``n`` continuations of ``seed``: by ``models`` (round robin), an ``agent``, the embedded
-    default model, or — without any model — the seed alone (a note says so on stderr).
+             max_len: int | None = None, trust: bool = False,
+             class_name: str | None = None) -> list[SketchRecord]:
+    """``n`` continuations of ``seed`` (a blank page when it has no rows): by ``models``
+    (round robin), an ``agent``, the embedded default model, or — without any model — the
+    seed alone (a note says so on stderr). ``class_name`` picks one class of
+    class-conditional models (``MODEL:CLASS``); without it they draw a random class on a
+    blank page and the best-fitting class of a seed.
 
     A progress bar on a terminal's stderr; otherwise one summary line there when done."""
     # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
@@ -72,8 +80,6 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     from vinci_cli.model import store
     from vinci_cli.seeding import make_rng
 
-    if not len(seed.strokes):
-        raise InputError("the seed has no strokes to continue")
     if models and agent is not None:
         raise InputError("give --model or --agent, not both")
     if temperature is not None and not temperature > 0:
@@ -81,12 +87,20 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     if max_len is not None and max_len < 1:
         raise InputError(f"--max-len must be at least 1, got {max_len}")
     if agent is None and not models:
+        if not store.default_available() and not len(seed.strokes):
+            raise NotBuiltError("a blank page needs a drawing model and the embedded default "
+                                "is not in this build: pass --model NAME|PATH (or a "
+                                "--seed-shape/--seed-file to draw the seed alone)")
         if not store.default_available():
             err_console.print("note: no drawing model is available (the embedded default model "
                               "is not in this build); drew the seed alone (pass --model "
                               "NAME|PATH)", markup=False)
             return _seed_alone(seed, n)
         models = ["default"]
+    if class_name is not None:
+        if agent is not None:
+            raise InputError("--class picks a class of a drawing model, not of an --agent")
+        models = [f"{m}:{class_name}" for m in models]
     # Every random draw descends from --seed (fresh entropy without it).
     base = int(make_rng(seed_value).integers(0, 2**31 - 1))
     if agent is not None:
@@ -119,8 +133,10 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
                 else:
                     meta.update(model=subj.subject_label(sub.spec), model_spec=sub.spec,
                                 temperature=sub.temperature)
-                for i, d in zip(idx, drawn, strict=True):
-                    out[i] = SketchRecord(d, len(seed.strokes), meta)
+                for k, (i, d) in enumerate(zip(idx, drawn, strict=True)):
+                    cls = resp.last_classes[k] if resp.last_classes else None
+                    out[i] = SketchRecord(d, len(seed.strokes),
+                                          {**meta, "word": cls} if cls else meta)
             progress.advance(task)
         progress.update(task, description="done")
     if not is_tty():
@@ -153,8 +169,8 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option("--seed-shape", metavar="NAME",
                          help="Start from a built-in seed shape: "
-                         f"{', '.join(seed_shape_names())} (docs/formats.md). Give it or "
-                         "--seed-file."),
+                         f"{', '.join(seed_shape_names())} (docs/formats.md). Without it "
+                         "or --seed-file: a blank page."),
         ] = None,
         seed_file: Annotated[
             Path | None,
@@ -170,6 +186,13 @@ def register(app: typer.Typer) -> None:
                          help="Sketch-RNN to continue the seed: store name, 'default', model "
                          "dir or .gen.json (repeatable: one response each, round robin).",
                          show_default="the embedded 'default' model"),
+        ] = None,
+        class_name: Annotated[
+            str | None,
+            typer.Option("--class", metavar="CLASS",
+                         help="Draw this class of a class-conditional model (`vinci models "
+                         "list` shows the default's classes).",
+                         show_default="random on a blank page, the best fit to a seed"),
         ] = None,
         agent: Annotated[
             Path | None,
@@ -245,7 +268,8 @@ def register(app: typer.Typer) -> None:
                                      "or a 'servo' (M3/M5 + dwell).", show_default="z")
         ] = None,
     ) -> None:
-        """Continue a seed with Sketch-RNN models or a trained agent and write the pictures."""
+        """Draw on a blank page or continue a seed with Sketch-RNN models or a trained agent,
+        and write the pictures."""
         check_output_path(output)
         if count < 1:
             raise InputError(f"-n/--count must be at least 1, got {count}")
@@ -269,5 +293,5 @@ def register(app: typer.Typer) -> None:
         if trust_run and agent is None:
             raise InputError("--trust-run goes with --agent RUN_DIR")
         records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len,
-                           trust=trust_run)
+                           trust=trust_run, class_name=class_name)
         write(output, records, plot_style=plot, **style)

@@ -64,7 +64,8 @@ def list_cmd(
             markup=False,
         )
         return
-    table = Table("name", "kind", "H", "M", "layer norm", "scale", "max len", "source", "size")
+    table = Table("name", "kind", "H", "M", "layer norm", "scale", "max len", "classes",
+                  "source", "size")
     for i in infos:
         table.add_row(  # names and sources come from files: plain text, never markup
             Text(i.name),
@@ -74,6 +75,7 @@ def list_cmd(
             "yes" if i.layer_norm else "no",
             f"{i.scale_factor:.4g}",
             str(i.max_seq_len),
+            Text(" ".join(i.classes) if i.classes else "—"),
             Text(i.source),
             _size(i.size_bytes),
         )

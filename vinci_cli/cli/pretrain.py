@@ -133,7 +133,7 @@ def register(app: typer.Typer) -> None:
             DeviceChoice, typer.Option(help="Where the teachers run.")
         ] = DeviceChoice.auto,
     ) -> None:
-        """Sample teacher decoders into a labelled set for distillation (`vinci pretrain --data`)."""
+        """Sample teacher decoders into a labelled set for distillation (vinci pretrain --data)."""
         from vinci_cli.device import resolve_device
         from vinci_cli.model.distill import teacher_samples
         from vinci_cli.sketch.labelled import save_labelled

@@ -19,9 +19,10 @@ from numpy.typing import ArrayLike, NDArray
 from vinci_cli.creativity.items import Item
 from vinci_cli.errors import InputError, VinciError
 from vinci_cli.model import store
+from vinci_cli.model.classes import choose_labels
 from vinci_cli.model.sampling import sample
 from vinci_cli.rl import trainer
-from vinci_cli.seeding import torch_generator
+from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.strokes import as_stroke3
 
 DEFAULT_TEMPERATURE = 0.5
@@ -91,6 +92,8 @@ class Responder:
                  trust: bool = False) -> None:
         self.subject = subject
         self.max_len = max_len
+        self.last_classes: list[str] = []
+        """The classes of the last :meth:`draw` of a class-conditional model (else empty)."""
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
             self.agent = None
@@ -127,6 +130,14 @@ class Responder:
         if self.model is not None:
             assert self.subject.temperature is not None
             gen = torch_generator(seed)
+            labels = None
+            classes = self.model.config.classes
+            if classes:
+                labels = choose_labels(self.model, seed_strokes, n, make_rng(seed))
+                self.last_classes = [classes[k] for k in labels]
+            else:
+                self.last_classes = [str(self.model.metadata["class"])] * n if (
+                    "class" in self.model.metadata) else []
             return [
                 as_stroke3(s)
                 for s in sample(
@@ -135,6 +146,7 @@ class Responder:
                     seed_strokes=seed_strokes,
                     temperature=self.subject.temperature,
                     max_len=self.max_len,
+                    labels=labels,
                     generator=gen,
                 )
             ]

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
+from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import SketchRNN
 
 
@@ -29,6 +30,8 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
     cfg = model.config
     if not cfg.classes:
         raise ValueError("this model has no classes to choose from")
+    if cfg.layer_norm:
+        raise ValueError("class binding needs a plain (not layer-norm) decoder")
     index = model.label_index(label) if isinstance(label, str) else int(label)
     if not 0 <= index < len(cfg.classes):
         raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
@@ -57,6 +60,22 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
 def all_classes(model: SketchRNN) -> list[SketchRNN]:
     """One bound model per class, in the model's class order."""
     return [bind_class(model, k) for k in range(len(model.config.classes))]
+
+
+def fit_labels(model: SketchRNN, seed_strokes: np.ndarray) -> int:
+    """The class whose model gives the seed the lowest per-step NLL (``vinci score``): what
+    a seed "fits best" when no class is asked for."""
+    nll = sketch_nll(all_classes(model), [np.asarray(seed_strokes, dtype=np.float32)])
+    return int(np.argmin(nll[:, 0]))
+
+
+def choose_labels(model: SketchRNN, seed_strokes: np.ndarray, n: int,
+                  rng: np.random.Generator) -> list[int]:
+    """Classes for ``n`` drawings with no class given: drawn at random on a blank page, the
+    best-fitting class (:func:`fit_labels`) when continuing a seed."""
+    if len(seed_strokes) == 0:
+        return random_labels(model, n, rng)
+    return [fit_labels(model, seed_strokes)] * n
 
 
 def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[int]:

@@ -90,6 +90,7 @@ def sample(
     greedy: bool = False,
     max_len: int | None = None,
     z: Any = None,
+    labels: Any = None,
     generator: torch.Generator | None = None,
 ) -> list[np.ndarray]:
     """Draw ``n`` sketches at once (one decoder step for the whole batch per time step).
@@ -99,7 +100,8 @@ def sample(
     followed by at most ``max_len`` new rows (default ``config.max_seq_len``); each sketch
     stops at its own end token (not included). ``temperature`` τ follows sketch-rnn-js
     (σ·√τ, softmax of π and pen at 0.5 + 0.5τ); ``greedy`` takes modes instead.
-    Conditional models use ``z`` (``(z_size,)`` or ``(n, z_size)``) or a prior draw.
+    Conditional models use ``z`` (``(z_size,)`` or ``(n, z_size)``) or a prior draw;
+    class-conditional ones need ``labels``, one class index per sketch (or one for all).
     ``generator`` is a CPU ``torch.Generator``: all noise of sketch ``b`` is drawn as row
     ``b`` of one uniform block, so sketch 0 of a batch equals a batch of one with the same
     seed, on any device. Returns float32 stroke-3 arrays in pixels.
@@ -133,6 +135,15 @@ def sample(
                 zt = zt.expand(n, -1)
             if tuple(zt.shape) != (n, cfg.z_size):
                 raise ValueError(f"z must have shape ({cfg.z_size},) or ({n}, {cfg.z_size})")
+    if cfg.classes:
+        if labels is None:
+            raise ValueError("a class-conditional model needs a class per sketch (labels)")
+        lab = torch.as_tensor(np.broadcast_to(np.asarray(labels, dtype=np.int64), (n,)).copy())
+        if lab.min() < 0 or lab.max() >= len(cfg.classes):
+            raise ValueError(f"labels must be class indices in 0..{len(cfg.classes) - 1}")
+        zt = model.condition(zt, lab.to(device))
+    elif labels is not None:
+        raise ValueError("this model has no classes; labels are not used")
     step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
 
     seed_len = torch.tensor([len(s) for s in seeds], device=device)

@@ -112,6 +112,9 @@ class ScoringBank:
         self.models: list[SketchRNN] = [models] if isinstance(models, SketchRNN) else list(models)
         if not self.models:
             raise ValueError("sketch_nll needs at least one model")
+        if any(m.config.classes for m in self.models):
+            raise ValueError("a class-conditional model is scored one class at a time: "
+                             "give MODEL:CLASS (e.g. default:sheep)")
         self.batch_size = int(batch_size)
         groups: dict[tuple, list[int]] = {}
         for i, m in enumerate(self.models):

@@ -26,6 +26,7 @@ import platformdirs
 
 from vinci_cli import folders
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, VinciError
+from vinci_cli.model.classes import bind_class
 from vinci_cli.model.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json, write_gen_json
 
@@ -56,6 +57,8 @@ class ModelInfo(NamedTuple):
     max_seq_len: int
     source: str
     size_bytes: int
+    classes: tuple[str, ...] = ()
+    """The classes of a class-conditional model (empty: a one-class model)."""
 
     def to_dict(self) -> dict[str, Any]:
         return self._asdict()
@@ -116,13 +119,24 @@ def _load_default(device: Any) -> SketchRNN:
 
 
 def load_model(spec: str | os.PathLike[str], device: Any = "cpu") -> SketchRNN:
-    """Load ``spec``: a store name, ``"default"``, a model directory or a ``.gen.json`` file.
+    """Load ``spec``: a store name, ``"default"``, a model directory or a ``.gen.json`` file,
+    optionally followed by ``:CLASS`` to take one class of a class-conditional model
+    (``default:sheep``, :func:`vinci_cli.model.classes.bind_class`).
 
     A bare name is looked up in the store first; anything else is taken as a path.
     """
     text = os.fspath(spec)
     if text == DEFAULT_NAME:
         return _load_default(device)
+    head, sep, wanted = text.rpartition(":")
+    if sep and head and wanted and not Path(text).expanduser().exists():
+        model = load_model(head, device)
+        if not model.config.classes:
+            raise InputError(f"model {text!r}: {head} has no classes (drop ':{wanted}')")
+        try:
+            return bind_class(model, wanted)
+        except ValueError as exc:
+            raise InputError(f"model {text!r}: {exc}") from None
     entry = _store_entry(text)
     if entry is not None:
         return SketchRNN.load(entry, device=device)
@@ -156,6 +170,7 @@ def _info(name: str, path: Path, model: SketchRNN | None = None) -> ModelInfo:
         max_seq_len=cfg.max_seq_len,
         source=str(model.metadata.get("source", "vinci")),
         size_bytes=size,
+        classes=tuple(cfg.classes),
     )
 
 
