@@ -425,6 +425,9 @@ def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> N
         raise InputError("--actor-init: the model is unconditional (no z input); the actor needs z")
     if cfg.layer_norm:
         raise InputError("--actor-init: layer-norm decoders cannot be copied into the actor")
+    if getattr(cfg, "classes", ()):
+        raise InputError("--actor-init: the model is class-conditional; name one class as "
+                         "MODEL:CLASS (e.g. default:sheep)")
     hidden, z_size, m = actor.cell.hidden, actor.z_size, actor.num_mixture
     for key, want in (("dec_rnn_size", hidden), ("z_size", z_size), ("num_mixture", m)):
         got = getattr(cfg, key)

@@ -31,6 +31,7 @@ from vinci_cli.creativity.items import Item, battery, find_item
 from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
 from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
+from vinci_cli.model.classes import choose_labels
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.formats import MAX_OFFSET
@@ -205,18 +206,26 @@ class Models:
 def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray:
     """Vinci's new rows after ``strokes`` (runs in a worker thread)."""
     model = models.get(body.model)
-    if body.class_ is not None:
-        # Today's Sketch-RNN models are one class each: the class is the model's name.
-        raise ApiError(422, "class", f"model {body.model!r} is not class-conditional; pick "
-                       "a class by its model (the 'model' field, e.g. a store name)")
+    classes = model.config.classes
+    if body.class_ is not None and not classes:
+        raise ApiError(422, "class", f"model {body.model!r} is not class-conditional (one "
+                       "class per model: pick the class by the 'model' field)")
+    if body.class_ is not None and body.class_ not in classes:
+        raise ApiError(422, "class", f"model {body.model!r} has no class {body.class_!r} "
+                       f"(it has {', '.join(classes)})")
     context = strokes[-CONTEXT_ROWS:]
     if len(context) and context[-1, 2] < 0.5:
         context = context.copy()
         context[-1, 2] = 1.0
     assert body.seed is not None
-    seed = int(make_rng(body.seed).integers(0, 2**31 - 1))
+    rng = make_rng(body.seed)
+    seed = int(rng.integers(0, 2**31 - 1))
+    labels = None
+    if classes:  # the asked class, else the best fit to the drawing (random on a blank page)
+        labels = ([classes.index(body.class_)] if body.class_ is not None
+                  else choose_labels(model, context, 1, rng))
     out = sample(model, 1, seed_strokes=context, temperature=body.temperature,
-                 max_len=body.max_rows, generator=torch_generator(seed))[0]
+                 max_len=body.max_rows, labels=labels, generator=torch_generator(seed))[0]
     new = np.array(out[len(context):], dtype=np.float32).reshape(-1, 3)
     if len(new):
         new[:, 2] = (new[:, 2] > 0.5).astype(np.float32)

@@ -1,0 +1,102 @@
+"""The class-conditional drawer against its teachers, per class (docs/pretrain.md).
+
+Usage::
+
+    python benchmarks/drawer_result.py --teachers ../shared/models/sketch-rnn-js \\
+        --humans ../shared/data/quickdraw-25 [--drawer default] [--samples 32] \\
+        [--images docs/img/drawer] [--seed 0]
+
+Per class: (1) the share of 32 blank-page samples at τ 0.5 that the recogniser calls that
+class, for the drawer (``default:CLASS``) and for the class's own teacher, side by side;
+(2) the per-step NLL (``vinci score``) of the class's 25 human drawings under the drawer
+and under the teacher (``antyoga``'s humans are ``yoga``); these human drawings are the
+test set and never trained on. Writes a grid per class (8 drawer samples over 8 teacher
+samples) and an overview grid (4 drawer samples of every class) into ``--images``, and a
+markdown table to stdout. Everything is seeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+from vinci_cli.creativity.recogniser import load_recogniser
+
+from vinci_cli.model.classes import bind_class
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import sketch_nll
+from vinci_cli.model.sketch_rnn_js import read_gen_json
+from vinci_cli.model.store import load_model
+from vinci_cli.seeding import derive_seed, torch_generator
+from vinci_cli.sketch.formats import SketchRecord, read_ndjson
+from vinci_cli.sketch.render import write_sketches
+
+HUMAN_FILE = {"antyoga": "yoga"}
+
+
+def human_file(humans: Path, cls: str) -> Path:
+    return humans / f"{HUMAN_FILE.get(cls, cls).replace('_', ' ')}.ndjson"
+
+
+def share(recogniser, sketches: list[np.ndarray], cls: str) -> float:
+    verdicts = recogniser.classify(sketches)
+    return float(np.mean([v.label == cls and v.recognized for v in verdicts]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--teachers", type=Path, required=True)
+    ap.add_argument("--humans", type=Path, required=True)
+    ap.add_argument("--drawer", default="default")
+    ap.add_argument("--samples", type=int, default=32)
+    ap.add_argument("--temperature", type=float, default=0.5)
+    ap.add_argument("--images", type=Path, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    drawer = load_model(args.drawer)
+    recogniser = load_recogniser()
+    rows, overview, captions = [], [], []
+    for k, cls in enumerate(drawer.config.classes):
+        student = bind_class(drawer, k)
+        teacher = read_gen_json(args.teachers / f"{cls}.gen.json")
+        gen = torch_generator(derive_seed(args.seed, 1, k))
+        s_sk = sample(student, args.samples, temperature=args.temperature, generator=gen)
+        gen = torch_generator(derive_seed(args.seed, 2, k))
+        t_sk = sample(teacher, args.samples, temperature=args.temperature, generator=gen)
+        humans = [r.strokes for r in read_ndjson(human_file(args.humans, cls))]
+        nll = sketch_nll([student, teacher], humans).mean(axis=1)
+        rows.append((cls, share(recogniser, s_sk, cls), share(recogniser, t_sk, cls),
+                     float(nll[0]), float(nll[1])))
+        if args.images is not None:
+            recs = [SketchRecord(s) for s in s_sk[:8] + t_sk[:8]]
+            write_sketches(args.images / f"{cls}.png", recs, columns=8, size=128,
+                           captions=[f"drawer {i + 1}" for i in range(8)]
+                           + [f"teacher {i + 1}" for i in range(8)], plain=True)
+            overview += [SketchRecord(s) for s in s_sk[:4]]
+            captions += [cls] * 4
+        print(f"{cls}: drawer {rows[-1][1]:.2f} teacher {rows[-1][2]:.2f} "
+              f"NLL {rows[-1][3]:.3f} vs {rows[-1][4]:.3f}", flush=True)
+    if args.images is not None:
+        write_sketches(args.images / "overview.png", overview, columns=8, size=128,
+                       captions=captions, plain=True)
+    print(f"\n{args.samples} blank-page samples per class at τ {args.temperature}; NLL on the "
+          "25 human drawings per class (quickdraw-25, never trained on)\n")
+    print("| class | drawer recognised | teacher recognised | drawer NLL | teacher NLL | "
+          "NLL ratio |")
+    print("|---|---|---|---|---|---|")
+    for cls, sd, st, nd, nt in rows:
+        print(f"| {cls} | {sd:.0%} | {st:.0%} | {nd:.3f} | {nt:.3f} | {nd / nt:.3f} |")
+    a = np.array([r[1:] for r in rows])
+    print(f"| **mean** | {a[:, 0].mean():.0%} | {a[:, 1].mean():.0%} | {a[:, 2].mean():.3f} | "
+          f"{a[:, 3].mean():.3f} | {np.mean(a[:, 2] / a[:, 3]):.3f} |")
+    print(f"\nclasses where the drawer is recognised at least as often as its teacher: "
+          f"{int((a[:, 0] >= a[:, 1]).sum())} of {len(rows)}; NLL within 10 %: "
+          f"{int((a[:, 2] <= 1.1 * a[:, 3]).sum())} of {len(rows)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""Pre-training speed, side by side in one run: sketches/s of three batching/LSTM paths.
+
+Usage::
+
+    python benchmarks/pretrain_speed.py --data TEACHERS.npz [--threads 2] [--steps 12]
+
+On the distillation data (``vinci pretrain-data``) at the embedded default's sizes
+(enc 128, dec 384, z 64, class 32), one optimizer step after another:
+
+- ``nmax-loop``:   random batches padded to N_max, the Python step loop (the paper's way);
+- ``bucket-loop``: length-bucketed batches padded to their own longest sketch, step loop;
+- ``bucket-fused``: length buckets and torch's fused LSTM kernel (what ``vinci pretrain``
+  does with recurrent dropout off).
+
+Each variant runs the same number of steps after two warm-up steps, in turn, three rounds;
+the median is reported with its ratio to ``nmax-loop``, and the useful FLOP rate (the
+matmuls of the real rows only, forward + backward ≈ 3× forward) against the machine's own
+measured fp32 matmul peak at the same thread count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from vinci_cli.model import lstm
+from vinci_cli.model import pretrain_data as PD
+from vinci_cli.model.pretrain import _build_model, batch_losses
+from vinci_cli.model.pretrain_config import PretrainConfig
+from vinci_cli.model.sketch_rnn import SketchRNNConfig
+
+
+def matmul_peak(threads: int) -> float:
+    """GFLOP/s of a 1024² fp32 matmul (best of 10)."""
+    a, b = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    best = float("inf")
+    for _ in range(10):
+        t = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2 * 1024**3 / best / 1e9
+
+
+def row_flops(c: SketchRNNConfig) -> float:
+    """Forward matmul FLOPs of one stroke row (encoder both ways, decoder, MDN head)."""
+    enc = 2 * 2 * (5 + c.enc_rnn_size) * 4 * c.enc_rnn_size
+    dec = 2 * (5 + c.cond_size + c.dec_rnn_size) * 4 * c.dec_rnn_size
+    return enc + dec + 2 * c.dec_rnn_size * c.output_size
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=12)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    prep = PD.prepare(PD.load_data(args.data), 250, 1000.0)
+    train, labels = prep.splits.train, prep.splits.labels[0]
+    lengths = np.array([len(s) for s in train], dtype=np.int64)
+    cfg = PretrainConfig()
+    base = dict(enc_rnn_size=128, dec_rnn_size=384, z_size=64, class_size=32,
+                classes=prep.splits.classes, scale_factor=prep.scale_factor,
+                max_seq_len=prep.max_len)
+
+    def run(name: str, steps: int, seed: int) -> tuple[float, float]:
+        fused = name.endswith("fused")
+        mc = SketchRNNConfig(recurrent_dropout_keep_prob=1.0, **base)
+        model = _build_model(mc, 0)
+        opt = torch.optim.Adam(model.parameters())
+        pool = 1 if name.startswith("nmax") else cfg.length_pool
+        batches = PD.epoch_batches(seed, 0, lengths, cfg.batch_size, pool)
+        original = lstm.LSTMCell.fusable
+        if not fused:
+            lstm.LSTMCell.fusable = property(lambda self: False)  # type: ignore[assignment]
+        try:
+            n = rows = 0
+            t0 = 0.0
+            for i, idx in enumerate(batches[: steps + 2]):
+                if i == 2:
+                    t0, n, rows = time.perf_counter(), 0, 0
+                b = PD.make_batch(train, idx, prep.max_len, cfg, np.random.default_rng(i), labels)
+                if name.startswith("nmax"):
+                    b = PD.pad_batch([train[int(k)] for k in idx], prep.max_len)._replace(
+                        labels=labels[idx])
+                out = batch_losses(model, b, prep.max_len, torch.device("cpu"),
+                                   torch.Generator().manual_seed(i))
+                loss = out.recon + 0.5 * out.kl
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                n += len(idx)
+                rows += int(b.lengths.sum())
+            dt = time.perf_counter() - t0
+        finally:
+            lstm.LSTMCell.fusable = original  # type: ignore[assignment]
+        return n / dt, 3 * row_flops(mc) * rows / dt / 1e9
+
+    peak = matmul_peak(args.threads)
+    names = ["nmax-loop", "bucket-loop", "bucket-fused"]
+    results: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
+    for r in range(args.rounds):
+        for name in names:
+            results[name].append(run(name, args.steps, r))
+    ref = statistics.median(s for s, _ in results["nmax-loop"])
+    print(f"threads {args.threads}, {args.steps} steps x {args.rounds} rounds, "
+          f"batch {cfg.batch_size}; fp32 matmul peak {peak:.1f} GFLOP/s")
+    print("| path | sketches/s | × nmax-loop | useful GFLOP/s | % of matmul peak |")
+    print("|---|---|---|---|---|")
+    for name in names:
+        sps = statistics.median(s for s, _ in results[name])
+        gf = statistics.median(g for _, g in results[name])
+        print(f"| {name} | {sps:.0f} | {sps / ref:.2f} | {gf:.1f} | {100 * gf / peak:.0f} % |")
+
+
+if __name__ == "__main__":
+    main()
