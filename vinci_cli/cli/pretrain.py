@@ -129,6 +129,10 @@ def register(app: typer.Typer) -> None:
             float, typer.Option(help="Sampling temperature (1.0: the teachers' own distribution).")
         ] = 1.0,
         seed: Annotated[int, typer.Option(help="Seeds every class's samples.")] = 0,
+        raw: Annotated[
+            bool, typer.Option("--raw", help="Keep the teachers' own scale and points (default: "
+                               "Quick, Draw! style, 255 px, RDP-simplified; docs/pretrain.md).")
+        ] = False,
         device: Annotated[
             DeviceChoice, typer.Option(help="Where the teachers run.")
         ] = DeviceChoice.auto,
@@ -151,7 +155,7 @@ def register(app: typer.Typer) -> None:
 
             data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
                                    temperature=temperature, seed=seed, device=dev,
-                                   on_class=on_class)
+                                   raw=raw, on_class=on_class)
         save_labelled(out, data)
         console.print(
             f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "

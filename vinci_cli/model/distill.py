@@ -8,6 +8,13 @@ sampling, :func:`vinci_cli.model.sampling.sample`), so a student that fits them 
 teacher, and sampling the student at τ < 1 behaves as the teacher at the same τ. Samples
 that reach the teacher's ``max_seq_len`` without an end token are unfinished and redrawn.
 
+The samples are stored as Quick, Draw!'s simplified files hold human drawings
+(:func:`vinci_cli.sketch.strokes.quickdraw_style`: longer side 255 px, integer points, RDP
+ε = 2): the teachers draw about 880 px across in about 110 rows, people's drawings in those
+files (the test set, and what a person draws in the studio) are 255 px in about 65 rows, so
+a student trained on the raw samples would meet human seeds at a third of the size it
+knows. It also makes the sequences about 45 % shorter, which is as much faster to train.
+
 Every class's samples derive from ``(seed, class index)`` only, so the same command makes
 the same file whatever else runs.
 """
@@ -25,6 +32,7 @@ from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.seeding import derive_seed, torch_generator
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
+from vinci_cli.sketch.strokes import quickdraw_style
 
 TEACHER_SUFFIX = ".gen.json"
 
@@ -70,11 +78,13 @@ def teacher_samples(
     seed: int = 0,
     batch: int = 500,
     device: str | torch.device = "cpu",
+    raw: bool = False,
     on_class: Callable[[int, int, str], None] | None = None,
 ) -> LabelledSet:
     """Sample every teacher of ``directory``: ``per_class`` train, ``valid_per_class``
     validation and ``test_per_class`` test sketches per class (stroke-3, pixels).
 
+    ``raw`` keeps the teachers' own scale and points instead of the Quick, Draw! style.
     ``on_class(done, total, name)`` is called after each class (progress).
     """
     if per_class < 1 or valid_per_class < 1 or test_per_class < 0:
@@ -91,7 +101,7 @@ def teacher_samples(
                 continue
             got = _draw(model, count, temperature, derive_seed(seed, 11, index, k),
                         min(batch, max(count, 50)))
-            parts[name][0].extend(got)
+            parts[name][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[name][1].extend([index] * len(got))
         if on_class is not None:
             on_class(index + 1, len(files), classes[index])

@@ -245,6 +245,26 @@ def simplify(strokes: ArrayLike, epsilon: float) -> FloatArray:
     return polylines_to_stroke3([rdp(line, epsilon) for line in lines])
 
 
+def quickdraw_style(strokes: ArrayLike, side: float = 255.0, epsilon: float = 2.0) -> FloatArray:
+    """A sketch as Quick, Draw!'s *simplified* files hold drawings: aligned to the top-left,
+    scaled so the longer side is ``side`` (255), points rounded to integers, every stroke
+    RDP-simplified with ``epsilon`` (2.0). The first row moves from the origin to the first
+    point, as in a drawing read from ``.ndjson``."""
+    lines = stroke3_to_polylines(strokes)
+    if not lines:
+        return np.zeros((0, 3), dtype=np.float32)
+    points = np.concatenate(lines).astype(np.float64)
+    low = points.min(axis=0)
+    extent = float((points.max(axis=0) - low).max())
+    scale = side / extent if extent > 0 else 1.0
+    out = []
+    for line in lines:
+        pts = np.round((line - low) * scale)
+        keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]  # drop repeated points
+        out.append(rdp(pts[keep], epsilon))
+    return polylines_to_stroke3(out)
+
+
 def translate(strokes: ArrayLike, dx: float, dy: float) -> FloatArray:
     """Shift a stroke-3 sketch by moving its first point (all later offsets unchanged)."""
     out = as_stroke3(strokes)
