@@ -1,0 +1,323 @@
+"""The raster recogniser: "what did this person draw?", with a "none of these" answer.
+
+A small CNN reads a 64×64 raster of the sketch (:mod:`vinci_cli.sketch.thumbnail`) and gives
+``len(classes) + 1`` logits: the classes, then ``"none"``. The logits are divided by one
+temperature ``T`` fitted on a validation split (Guo et al. 2017) before the softmax, so the
+probabilities are calibrated; a sketch is *recognised* when its most probable output is a
+class (not ``"none"``) and that probability is at least ``threshold``. Both numbers are
+chosen by the training (:mod:`vinci_cli.creativity.recogniser_train`, docs/recogniser.md).
+
+On disk a recogniser is a folder: ``model.safetensors`` (the weights, float16) and
+``config.json`` (format name and version, classes, network shape, temperature, threshold,
+the negative classes held out of training, and how the weights were made).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+from safetensors import SafetensorsError
+from safetensors.torch import load_file, save
+from torch import nn
+
+from vinci_cli import fileio, limits
+from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
+from vinci_cli.sketch.thumbnail import RasterSpec, rasterise_many
+
+FORMAT_NAME = "vinci-recogniser"
+FORMAT_VERSION = 1
+NONE = "none"
+"""The label of the extra output: the sketch is none of the classes."""
+WEIGHTS_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+ASSET_DIR = Path(__file__).resolve().parent / "assets" / "recogniser"
+"""Where the embedded recogniser lives (``vinci classify`` uses it by default)."""
+BATCH = 256
+"""Sketches per forward pass of :meth:`Recogniser.logits`."""
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """The shape of the CNN and of its input raster."""
+
+    size: int = 64
+    """Side of the square input raster (pixels)."""
+    margin: float = 3.0
+    """Blank pixels between the sketch's bounding box and the raster's edge."""
+    line_width: float = 2.0
+    """Line width of the raster (pixels)."""
+    channels: tuple[int, int, int, int] = (16, 32, 64, 128)
+    """Output channels of the four convolutions (the first two stride 2, the last two each
+    followed by a 2×2 max-pool)."""
+    hidden: int = 128
+    """Units of the fully connected layer before the logits."""
+    dropout: float = 0.3
+    """Dropout before the last layer while training (0: none)."""
+
+    def __post_init__(self) -> None:
+        if self.size < 16 or self.size % 16:
+            raise InputError(f"size must be a multiple of 16 (>= 16), got {self.size}")
+        if len(self.channels) != 4 or min(self.channels) < 1:
+            raise InputError(f"channels must be 4 positive numbers, got {self.channels}")
+        if self.hidden < 1:
+            raise InputError(f"hidden must be >= 1, got {self.hidden}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise InputError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    @property
+    def raster(self) -> RasterSpec:
+        return RasterSpec(size=self.size, margin=self.margin, line_width=self.line_width)
+
+    @classmethod
+    def from_json(cls, obj: dict[str, Any]) -> NetConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(obj) - known
+        if unknown:
+            raise ValueError(f"unknown network fields {sorted(unknown)}")
+        kw = dict(obj)
+        if "channels" in kw:
+            kw["channels"] = tuple(int(c) for c in kw["channels"])
+        return cls(**kw)
+
+
+class RecogniserNet(nn.Module):
+    """Four convolutions (BatchNorm, ReLU), a hidden layer and ``n_out`` logits."""
+
+    def __init__(self, config: NetConfig, n_out: int) -> None:
+        super().__init__()
+        c1, c2, c3, c4 = config.channels
+        self.config = config
+        self.features = nn.Sequential(
+            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.BatchNorm2d(c2), nn.ReLU(),
+            nn.Conv2d(c2, c3, 3, padding=1), nn.BatchNorm2d(c3), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(c3, c4, 3, padding=1), nn.BatchNorm2d(c4), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Flatten(),
+        )
+        side = config.size // 16
+        self.hidden = nn.Linear(c4 * side * side, config.hidden)
+        self.out = nn.Linear(config.hidden, n_out)
+
+    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Logits of ``x`` ``(B, 1, size, size)``; dropout only in training mode and only
+        with a ``generator`` (no global random state is used)."""
+        h = torch.relu(self.hidden(self.features(x)))
+        p = self.config.dropout
+        if self.training and p > 0 and generator is not None:
+            keep = torch.rand(h.shape, generator=generator, device=h.device) >= p
+            h = h * keep / (1 - p)
+        return self.out(h)
+
+
+def init_weights(net: nn.Module, generator: torch.Generator) -> None:
+    """Kaiming-normal weights from ``generator``, zero biases (BatchNorm: 1 and 0)."""
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.Conv2d | nn.Linear):
+                fan_in = m.weight[0].numel()
+                std = math.sqrt(2.0 / fan_in)
+                m.weight.copy_(torch.randn(m.weight.shape, generator=generator) * std)
+                if m.bias is not None:
+                    m.bias.zero_()
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The recogniser's answer for one sketch (``label`` is written as ``"class"``)."""
+
+    label: str
+    """The most probable output: a class name or ``"none"``."""
+    p: float
+    """Its calibrated probability."""
+    recognized: bool
+    """``label`` is not ``"none"`` and ``p >= threshold``."""
+    top: list[tuple[str, float]] = field(default_factory=list)
+    """The ``top`` most probable outputs (``"none"`` included), most probable first."""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"class": self.label, "p": self.p, "recognized": self.recognized,
+                "top": [[c, p] for c, p in self.top]}
+
+
+def softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float) -> NDArray:
+    """Row-wise softmax of ``logits / temperature`` (float64 numpy)."""
+    z = np.asarray(logits, dtype=np.float64) / temperature
+    z = z - z.max(axis=-1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+class Recogniser:
+    """A trained (or fresh) network with its classes, temperature and threshold."""
+
+    def __init__(
+        self,
+        net: RecogniserNet,
+        classes: Sequence[str],
+        temperature: float = 1.0,
+        threshold: float = 0.5,
+        metadata: dict[str, Any] | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        classes = tuple(str(c) for c in classes)
+        if not classes or len(set(classes)) != len(classes) or NONE in classes:
+            raise InputError(f"recogniser classes must be unique names other than {NONE!r}")
+        if net.out.out_features != len(classes) + 1:
+            raise InputError(f"the network has {net.out.out_features} outputs, not "
+                             f"{len(classes) + 1} ({len(classes)} classes + {NONE!r})")
+        if not (math.isfinite(temperature) and temperature > 0):
+            raise InputError(f"temperature must be a positive number, got {temperature}")
+        if not 0.0 <= threshold <= 1.0:
+            raise InputError(f"threshold must be in [0, 1], got {threshold}")
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.classes = classes
+        self.labels = (*classes, NONE)
+        self.temperature = float(temperature)
+        self.threshold = float(threshold)
+        self.metadata = dict(metadata or {})
+
+    @property
+    def config(self) -> NetConfig:
+        return self.net.config
+
+    def rasters(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
+        return rasterise_many(sketches, self.config.raster)
+
+    @torch.no_grad()
+    def logits(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
+        """``(n, len(classes) + 1)`` raw logits (before the temperature)."""
+        out = np.zeros((len(sketches), len(self.labels)), dtype=np.float32)
+        self.net.eval()
+        for a in range(0, len(sketches), BATCH):
+            x = torch.from_numpy(self.rasters(sketches[a:a + BATCH])[:, None]).to(self.device)
+            out[a:a + BATCH] = self.net(x).float().cpu().numpy()
+        return out
+
+    def probabilities(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float64]:
+        """``(n, len(classes) + 1)`` calibrated probabilities (each row sums to 1)."""
+        return softmax_t(self.logits(sketches), self.temperature)
+
+    def verdicts(self, probs: NDArray[np.floating], top: int = 3) -> list[Verdict]:
+        """Verdicts from calibrated probability rows."""
+        if top < 1:
+            raise InputError(f"--top must be at least 1, got {top}")
+        out = []
+        for row in np.asarray(probs, dtype=np.float64):
+            order = np.argsort(-row, kind="stable")
+            best = int(order[0])
+            label, p = self.labels[best], float(row[best])
+            out.append(Verdict(label, p, label != NONE and p >= self.threshold,
+                               [(self.labels[int(j)], float(row[j])) for j in order[:top]]))
+        return out
+
+    def classify(self, sketches: Sequence[ArrayLike], top: int = 3) -> list[Verdict]:
+        """One :class:`Verdict` per sketch (batched, no gradients)."""
+        if top < 1:
+            raise InputError(f"--top must be at least 1, got {top}")
+        if not len(sketches):
+            return []
+        return self.verdicts(self.probabilities(sketches), top)
+
+    # ------------------------------------------------------------------ files
+
+    def config_json(self) -> dict[str, Any]:
+        net = asdict(self.config)
+        net["channels"] = list(net["channels"])
+        return {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+                "classes": list(self.classes), "none": NONE, "network": net,
+                "temperature": self.temperature, "threshold": self.threshold,
+                **self.metadata}
+
+    def save(self, folder: str | Path, half: bool = True) -> Path:
+        """Write ``model.safetensors`` (float16 when ``half``) and ``config.json``."""
+        out = Path(folder)
+        out.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.net.state_dict().items()}
+        if half:
+            state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+        fileio.write_bytes(out / WEIGHTS_FILE, save(state))
+        fileio.write_json(out / CONFIG_FILE, self.config_json())
+        return out
+
+    @classmethod
+    def load(cls, folder: str | Path, device: str | torch.device = "cpu") -> Recogniser:
+        """Read a recogniser folder; a missing one raises :class:`ModelNotFoundError`, a
+        malformed one :class:`ModelFormatError`, each naming the file."""
+        d = Path(folder)
+        cfg_path, w_path = d / CONFIG_FILE, d / WEIGHTS_FILE
+        if not d.is_dir():
+            raise ModelNotFoundError(f"{d}: no such recogniser folder")
+        for p in (cfg_path, w_path):
+            if not p.is_file():
+                raise ModelNotFoundError(f"{p}: missing (a recogniser folder holds "
+                                         f"{CONFIG_FILE} and {WEIGHTS_FILE})")
+        try:
+            doc = limits.load_json(limits.read_bytes(cfg_path, str(cfg_path), ModelFormatError),
+                                   str(cfg_path), ModelFormatError)
+        except ModelFormatError:
+            raise
+        except (ValueError, OSError) as exc:  # JSONDecodeError, UnicodeDecodeError
+            raise ModelFormatError(f"{cfg_path}: not a readable JSON file ({exc})") from None
+        try:
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
+                raise ValueError(f"not a {FORMAT_NAME} config (format field)")
+            if doc.get("format_version") != FORMAT_VERSION:
+                raise ValueError(f"format_version {doc.get('format_version')!r} is not "
+                                 f"supported (this Vinci reads {FORMAT_VERSION})")
+            classes = [str(c) for c in doc["classes"]]
+            net_cfg = NetConfig.from_json(doc.get("network", {}))
+            temperature, threshold = float(doc["temperature"]), float(doc["threshold"])
+            net = RecogniserNet(net_cfg, len(classes) + 1)
+            rest = {k: v for k, v in doc.items() if k not in (
+                "format", "format_version", "classes", "none", "network", "temperature",
+                "threshold")}
+        except (KeyError, TypeError, ValueError, InputError) as exc:
+            raise ModelFormatError(f"{cfg_path}: {exc}") from None
+        limits.check("npz_bytes", w_path.stat().st_size, str(w_path), ModelFormatError)
+        try:
+            state = load_file(str(w_path))
+        except (SafetensorsError, OSError, ValueError, RuntimeError) as exc:
+            raise ModelFormatError(f"{w_path}: not a readable safetensors file ({exc})") from None
+        expected = net.state_dict()
+        if set(state) != set(expected):
+            missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+            raise ModelFormatError(f"{w_path}: tensors do not match config.json "
+                                   f"(missing {missing[:3]}, unexpected {extra[:3]})")
+        for k, v in state.items():
+            if tuple(v.shape) != tuple(expected[k].shape):
+                raise ModelFormatError(f"{w_path}: {k} has shape {tuple(v.shape)}, config.json "
+                                       f"needs {tuple(expected[k].shape)}")
+            if v.is_floating_point() and not torch.isfinite(v).all():
+                raise ModelFormatError(f"{w_path}: {k} holds NaN or infinite values")
+        net.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
+        try:
+            return cls(net, classes, temperature, threshold, rest, device)
+        except InputError as exc:
+            raise ModelFormatError(f"{cfg_path}: {exc}") from None
+
+
+class NoRecogniserError(ModelNotFoundError):
+    """The embedded recogniser is absent (a failure of the install, exit 1)."""
+
+    exit_code = 1
+
+
+def load_recogniser(spec: str | Path | None = None,
+                    device: str | torch.device = "cpu") -> Recogniser:
+    """The recogniser in folder ``spec``, or the embedded one (``None``); an empty embedded
+    folder raises :class:`ModelNotFoundError` saying that none is installed."""
+    if spec is None:
+        if not (ASSET_DIR / WEIGHTS_FILE).is_file():
+            raise NoRecogniserError(
+                f"no recogniser is installed (nothing at {ASSET_DIR}); train one with "
+                "`vinci recogniser train` and pass --recogniser DIR")
+        spec = ASSET_DIR
+    return Recogniser.load(spec, device)
