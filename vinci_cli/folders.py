@@ -38,16 +38,18 @@ PRETRAIN_RUN = "pretrain-run"
 MODEL = "model"
 REPORT = "torrance-report"
 SWEEP = "sweep"
+RECOGNISER_RUN = "recogniser-run"
 KINDS = {
     TRAIN_RUN: "a run of vinci train",
     PRETRAIN_RUN: "a run of vinci pretrain",
     MODEL: "a Sketch-RNN model",
     REPORT: "a report of vinci torrance",
     SWEEP: "a sweep of vinci sweep",
+    RECOGNISER_RUN: "a run of vinci recogniser train",
 }
 """Each kind and how a refusal names it."""
 _RESUME = {TRAIN_RUN: "vinci train --resume", PRETRAIN_RUN: "vinci pretrain --resume",
-           SWEEP: "vinci sweep --resume"}
+           SWEEP: "vinci sweep --resume", RECOGNISER_RUN: "vinci recogniser train --resume"}
 # The formats the earlier versions wrote (the leaf cannot import the wings that own them).
 _PRETRAIN_FORMAT = "vinci-pretrain-checkpoint"
 _MODEL_FORMAT = "vinci-sketch-rnn"

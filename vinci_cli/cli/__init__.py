@@ -16,6 +16,7 @@ from vinci_cli.cli import (
     draw,
     models,
     pretrain,
+    recogniser,
     rewards,
     score,
     studio,
@@ -57,7 +58,8 @@ def root(
     common.STATE.verbose = verbose
 
 
-for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio):
+for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio,
+               recogniser):
     module.register(app)
 
 

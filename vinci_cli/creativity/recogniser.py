@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
-from safetensors import SafetensorsError
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save
 from torch import nn
 
@@ -54,8 +54,8 @@ class NetConfig:
     line_width: float = 2.0
     """Line width of the raster (pixels)."""
     channels: tuple[int, int, int, int] = (16, 32, 64, 128)
-    """Output channels of the four convolutions (the first two stride 2, the last two each
-    followed by a 2×2 max-pool)."""
+    """Output channels of the four convolutions (each with BatchNorm and ReLU; the first two
+    stride 2, the last two followed by a 2×2 max-pool)."""
     hidden: int = 128
     """Units of the fully connected layer before the logits."""
     dropout: float = 0.3
@@ -95,7 +95,7 @@ class RecogniserNet(nn.Module):
         c1, c2, c3, c4 = config.channels
         self.config = config
         self.features = nn.Sequential(
-            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.ReLU(),
+            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.BatchNorm2d(c1), nn.ReLU(),
             nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.BatchNorm2d(c2), nn.ReLU(),
             nn.Conv2d(c2, c3, 3, padding=1), nn.BatchNorm2d(c3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(c3, c4, 3, padding=1), nn.BatchNorm2d(c4), nn.ReLU(), nn.MaxPool2d(2),
@@ -117,15 +117,15 @@ class RecogniserNet(nn.Module):
 
 
 def init_weights(net: nn.Module, generator: torch.Generator) -> None:
-    """Kaiming-normal weights from ``generator``, zero biases (BatchNorm: 1 and 0)."""
+    """Torch's default initialisation (weights and biases uniform in ``±1/√fan_in``), drawn
+    from ``generator`` instead of the global random state (BatchNorm keeps 1 and 0)."""
     with torch.no_grad():
         for m in net.modules():
             if isinstance(m, nn.Conv2d | nn.Linear):
-                fan_in = m.weight[0].numel()
-                std = math.sqrt(2.0 / fan_in)
-                m.weight.copy_(torch.randn(m.weight.shape, generator=generator) * std)
-                if m.bias is not None:
-                    m.bias.zero_()
+                bound = 1.0 / math.sqrt(m.weight[0].numel())
+                for t in (m.weight, m.bias):
+                    if t is not None:
+                        t.copy_((torch.rand(t.shape, generator=generator) * 2 - 1) * bound)
 
 
 @dataclass(frozen=True)
@@ -284,7 +284,7 @@ class Recogniser:
         limits.check("npz_bytes", w_path.stat().st_size, str(w_path), ModelFormatError)
         try:
             state = load_file(str(w_path))
-        except (SafetensorsError, OSError, ValueError, RuntimeError) as exc:
+        except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
             raise ModelFormatError(f"{w_path}: not a readable safetensors file ({exc})") from None
         expected = net.state_dict()
         if set(state) != set(expected):

@@ -1,0 +1,81 @@
+"""`vinci recogniser train`: train the raster recogniser of `vinci classify`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from vinci_cli.cli.common import DeviceChoice, err_console, step_progress
+
+recogniser_app = typer.Typer(
+    rich_markup_mode=None,
+    help="The raster recogniser of `vinci classify` (docs/recogniser.md).",
+    no_args_is_help=True,
+)
+
+
+def _callback(progress: Any, task: Any):
+    def on_progress(info: Any) -> None:
+        done = (info.epoch - 1) * info.batches + info.batch
+        progress.update(task, completed=done, total=info.epochs * info.batches,
+                        loss=f"{info.loss:.3f}")
+        if info.valid is not None:
+            v = info.valid
+            err_console.print(
+                f"epoch {info.epoch}/{info.epochs}: train loss {v['train_loss']:.4f}, valid "
+                f"NLL {v['valid_nll']:.4f}, class acc {v['valid_class_acc']:.3f}, "
+                f"none rate {v['valid_none_rate']:.3f} (human "
+                f"{v.get('valid_human_none_rate', float('nan')):.3f})", markup=False)
+
+    return on_progress
+
+
+@recogniser_app.command("train")
+def train(
+    data: Annotated[Path, typer.Option("--data", help="Labelled .npz of teacher samples "
+                                       "(the classes).")],
+    negatives: Annotated[Path, typer.Option("--negatives", help="Folder of Quick, Draw! "
+                                            "CLASS.ndjson files; those not among the classes "
+                                            "are 'none' (some held out).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (a new or empty one, "
+                                      "or this training's with --resume).")],
+    epochs: Annotated[int | None, typer.Option(
+        help="Training epochs. [default: 8]")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
+    threads: Annotated[int, typer.Option(help="Torch CPU threads.")] = 1,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the checkpoint in -o "
+                                         "(same options).")] = False,
+    device: Annotated[DeviceChoice, typer.Option(help="Where torch runs.")] = DeviceChoice.auto,
+) -> None:
+    """Train a recogniser: a small CNN on 64x64 rasters, the classes + 'none', calibrated by
+    one temperature; writes model.safetensors and config.json into -o."""
+    import time
+
+    import torch
+
+    from vinci_cli.creativity.recogniser_train import TrainConfig, train_from_files
+    from vinci_cli.device import resolve_device
+    from vinci_cli.errors import InputError
+
+    if threads < 1:
+        raise InputError(f"--threads must be at least 1, got {threads}")
+    if epochs is not None and epochs < 1:
+        raise InputError(f"--epochs must be at least 1, got {epochs}")
+    torch.set_num_threads(threads)
+    config = TrainConfig(seed=seed, **({} if epochs is None else {"epochs": epochs}))
+    dev = resolve_device(device.value)
+    t0 = time.perf_counter()
+    with step_progress("train", "loss {task.fields[loss]}", tty_only=False) as progress:
+        task = progress.add_task("train", total=None, loss="—")
+        rec = train_from_files(data, negatives, out, config, resume=resume, device=dev,
+                               on_progress=_callback(progress, task))
+    err_console.print(
+        f"recogniser of {len(rec.classes)} classes + none in {out} "
+        f"({time.perf_counter() - t0:.0f} s): temperature {rec.temperature:.3f}, "
+        f"threshold {rec.threshold:.2f}", markup=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(recogniser_app, name="recogniser")

@@ -1,0 +1,498 @@
+"""Training of the raster recogniser (:mod:`vinci_cli.creativity.recogniser`).
+
+Data (docs/recogniser.md):
+
+* **classes**: the train split of a labelled set of teacher samples
+  (:mod:`vinci_cli.sketch.labelled`), ``per_class`` a class per epoch, each augmented afresh
+  (random aspect, rotation, dropout of whole strokes, truncation to the first 65–100 %).
+* **"none"**: human Quick, Draw! drawings of the *training* negative classes (every one, each
+  epoch, augmented), seeded random scribbles, and partial drawings (the first 10–35 % of the
+  rows of a teacher sample).
+
+The negative classes are the ``.ndjson`` files of ``--negatives`` that are not one of the
+model classes; a permutation seeded by ``split_seed`` holds ``held_out`` of them out of
+everything (the benchmark's test set), the next ``valid_classes`` are validation negatives,
+the rest are trained on.
+
+After the last epoch one temperature ``T`` is fitted on the validation split (teacher valid
+samples, validation negatives, scribbles and partials): the ``T`` that minimises the NLL of
+``softmax(logits / T)`` (Guo et al. 2017). The recognition threshold is then the ``t`` in
+``0.00, 0.01, …, 0.99`` that maximises the balanced accuracy ``½ (share of validation
+teacher samples recognised as their own class) + ½ (share of validation human negatives not
+recognised)``, the smallest such ``t`` on ties.
+
+Every random draw comes from a generator seeded by :func:`vinci_cli.seeding.derive_seed` of
+the run's seed, a stream and the epoch, so an epoch depends only on the weights it starts
+from: a checkpoint at each epoch end (written atomically) lets ``resume`` continue exactly.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from vinci_cli import fileio, folders
+from vinci_cli.creativity.recogniser import (
+    NONE,
+    NetConfig,
+    Recogniser,
+    RecogniserNet,
+    init_weights,
+    softmax_t,
+)
+from vinci_cli.errors import DataFormatError, InputError, TrainingError
+from vinci_cli.seeding import derive_seed, make_rng, torch_generator
+from vinci_cli.sketch.formats import read_ndjson
+from vinci_cli.sketch.labelled import LabelledSet, load_labelled
+from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
+from vinci_cli.sketch.thumbnail import rasterise_polylines
+
+CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = "vinci-recogniser-checkpoint"
+# random streams (the second key of derive_seed)
+_SPLIT, _INIT, _EPOCH, _DROPOUT, _VALID = 1, 2, 3, 4, 5
+# item kinds of a batch
+POSITIVE, HUMAN, PARTIAL, SCRIBBLE = 0, 1, 2, 3
+
+Polylines = list[NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class Augment:
+    """The random changes made to a training drawing each time it is seen."""
+
+    rotation: float = 15.0
+    """Largest rotation either way, degrees."""
+    aspect: float = 0.25
+    """The x/y scales are ``exp(±a)`` apart at most (``x·e^u``, ``y·e^−u``, ``|u| ≤ a``)."""
+    stroke_drop: float = 0.1
+    """Probability of dropping each whole stroke (drawings of 3 strokes or more; one stays)."""
+    truncate: float = 0.3
+    """Probability of keeping only the first rows of the drawing."""
+    truncate_min: float = 0.65
+    """A truncated drawing keeps a uniform share of its rows in ``[truncate_min, 1]``."""
+    partial: tuple[float, float] = (0.10, 0.35)
+    """A "none" partial drawing is this share of the rows of a teacher sample."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides a recogniser training (two equal configs train equal nets)."""
+
+    epochs: int = 8
+    """Passes; each draws fresh augmentations."""
+    per_class: int = 1200
+    """Teacher samples of each class per epoch (drawn without replacement when possible)."""
+    scribbles: int = 3000
+    """Random scribbles ("none") per epoch."""
+    partials: int = 3000
+    """Partial teacher drawings ("none") per epoch."""
+    batch_size: int = 128
+    """Drawings per Adam step."""
+    lr: float = 2e-3
+    """Adam's learning rate at the first epoch; it follows a half cosine to 5 % at the last."""
+    seed: int = 0
+    """Seed of the weights, the augmentations, the draws and the dropout."""
+    split_seed: int = 0
+    """Seed of the permutation that holds negative classes out (kept apart from ``seed``
+    so that every training holds out the same classes)."""
+    held_out: int = 60
+    """Negative classes never trained or validated on (the benchmark's test set)."""
+    valid_classes: int = 20
+    """Negative classes used only for validation (temperature and threshold)."""
+    valid_extra: int = 300
+    """Scribbles and partial drawings each in the validation split."""
+    augment: Augment = field(default_factory=Augment)
+    """The augmentation of the training drawings."""
+    net: NetConfig = field(default_factory=NetConfig)
+    """The network's shape and input raster."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "per_class", "batch_size"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("scribbles", "partials", "held_out", "valid_classes", "valid_extra"):
+            if getattr(self, name) < 0:
+                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise InputError(f"lr must be a positive number, got {self.lr}")
+
+    def to_json(self) -> dict[str, Any]:
+        doc = asdict(self)
+        doc["net"]["channels"] = list(doc["net"]["channels"])
+        doc["augment"]["partial"] = list(doc["augment"]["partial"])
+        return doc
+
+
+@dataclass(frozen=True)
+class NegativeSplit:
+    """The negative ("none") classes: trained on, validation only, and held out."""
+
+    train: tuple[str, ...]
+    valid: tuple[str, ...]
+    held_out: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Negatives:
+    """Human drawings of the training and validation negative classes."""
+
+    split: NegativeSplit
+    train: list[NDArray[np.float32]]
+    valid: list[NDArray[np.float32]]
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the training reports: after each batch (``valid`` None) and each epoch end."""
+
+    epoch: int
+    epochs: int
+    batch: int
+    batches: int
+    loss: float
+    valid: dict[str, float] | None = None
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def quickdraw_name(model_class: str) -> str:
+    """The Quick, Draw! file stem of a model class (``diving_board`` → ``diving board``;
+    ``antyoga`` → ``yoga``, the one class the sketch-rnn models renamed)."""
+    return "yoga" if model_class == "antyoga" else model_class.replace("_", " ")
+
+
+def negative_split(folder: str | Path, classes: Sequence[str], held_out: int = 60,
+                   valid: int = 20, seed: int = 0) -> NegativeSplit:
+    """Split the ``.ndjson`` classes of ``folder`` that are not model ``classes``."""
+    d = Path(folder)
+    if not d.is_dir():
+        raise InputError(f"--negatives {d}: no such folder")
+    taken = {quickdraw_name(c) for c in classes}
+    names = sorted(p.stem for p in d.glob("*.ndjson") if p.stem not in taken)
+    if len(names) < held_out + valid + 1:
+        raise InputError(f"--negatives {d}: {len(names)} negative classes, need more than "
+                         f"{held_out} held out + {valid} validation")
+    perm = make_rng(derive_seed(seed, _SPLIT)).permutation(len(names))
+    pick = [names[i] for i in perm]
+    return NegativeSplit(tuple(sorted(pick[valid + held_out:])),
+                         tuple(sorted(pick[held_out:held_out + valid])),
+                         tuple(sorted(pick[:held_out])))
+
+
+def read_classes(folder: str | Path, names: Sequence[str]) -> list[NDArray[np.float32]]:
+    """Every drawing of the ``names`` ``.ndjson`` files of ``folder`` (in name order)."""
+    out: list[NDArray[np.float32]] = []
+    for name in names:
+        out += [r.strokes for r in read_ndjson(Path(folder) / f"{name}.ndjson")]
+    return out
+
+
+def load_negatives(folder: str | Path, classes: Sequence[str], config: TrainConfig) -> Negatives:
+    split = negative_split(folder, classes, config.held_out, config.valid_classes,
+                           config.split_seed)
+    return Negatives(split, read_classes(folder, split.train), read_classes(folder, split.valid))
+
+
+# ----------------------------------------------------------------------------- augmentation
+
+
+def transform(lines: Polylines, angle_deg: float, log_aspect: float) -> Polylines:
+    """Rotate by ``angle_deg`` and stretch x by ``e^a``, y by ``e^−a`` (pure)."""
+    t = math.radians(angle_deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    m = rot @ np.diag([math.exp(log_aspect), math.exp(-log_aspect)])
+    return [np.asarray(p, dtype=np.float64) @ m.T for p in lines]
+
+
+def augment(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment) -> Polylines:
+    """A randomly changed copy of a stroke-3 drawing, as absolute polylines."""
+    s3 = as_stroke3(strokes)
+    if len(s3) > 2 and rng.random() < aug.truncate:
+        s3 = s3[:max(2, math.ceil(rng.uniform(aug.truncate_min, 1.0) * len(s3)))]
+    lines = stroke3_to_polylines(s3)
+    if len(lines) >= 3:
+        keep = rng.random(len(lines)) >= aug.stroke_drop
+        if not keep.any():
+            keep[int(rng.integers(len(lines)))] = True
+        lines = [p for p, k in zip(lines, keep, strict=True) if k]
+    return transform(lines, rng.uniform(-aug.rotation, aug.rotation),
+                     rng.uniform(-aug.aspect, aug.aspect))
+
+
+def partial(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment) -> Polylines:
+    """The first 10–35 % (``aug.partial``) of the rows of a drawing, rotated and stretched."""
+    s3 = as_stroke3(strokes)
+    lo, hi = aug.partial
+    s3 = s3[:max(1, round(rng.uniform(lo, hi) * len(s3)))]
+    return transform(stroke3_to_polylines(s3), rng.uniform(-aug.rotation, aug.rotation),
+                     rng.uniform(-aug.aspect, aug.aspect))
+
+
+def scribble(rng: np.random.Generator) -> Polylines:
+    """A random scribble: smooth random walks, zigzags between random points, or a few
+    straight strokes (1–6 strokes, coordinates in a 256-pixel square)."""
+    kind = int(rng.integers(3))
+    lines: Polylines = []
+    for _ in range(int(rng.integers(1, 7))):
+        if kind == 0:  # smooth random walk
+            n = int(rng.integers(5, 60))
+            heading = rng.uniform(0, 2 * math.pi) + np.cumsum(rng.normal(0, 0.5, n))
+            step = rng.uniform(2, 12)
+            xy = np.cumsum(np.column_stack([np.cos(heading), np.sin(heading)]) * step, axis=0)
+            lines.append(xy + rng.uniform(0, 256, 2))
+        elif kind == 1:  # zigzag between random points
+            lines.append(rng.uniform(0, 256, (int(rng.integers(3, 12)), 2)))
+        else:  # a straight stroke
+            lines.append(rng.uniform(0, 256, (2, 2)))
+    return lines
+
+
+# ----------------------------------------------------------------------------- calibration
+
+
+def nll(logits: NDArray[np.floating], labels: NDArray[np.integer], temperature: float) -> float:
+    """Mean NLL of ``labels`` under ``softmax(logits / temperature)``."""
+    z = np.asarray(logits, dtype=np.float64) / temperature
+    z = z - z.max(axis=1, keepdims=True)
+    logp = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+    return float(-logp[np.arange(len(labels)), labels].mean())
+
+
+def fit_temperature(logits: NDArray[np.floating], labels: NDArray[np.integer]) -> float:
+    """The temperature in ``[0.05, 20]`` minimising :func:`nll` (a log-spaced grid, then
+    two finer grids around the best point; deterministic)."""
+    lo, hi = math.log(0.05), math.log(20.0)
+    best = 0.0
+    for _ in range(3):
+        grid = np.linspace(lo, hi, 81)
+        scores = [nll(logits, labels, math.exp(g)) for g in grid]
+        best = float(grid[int(np.argmin(scores))])
+        width = (hi - lo) / 80 * 2
+        lo, hi = best - width, best + width
+    return math.exp(best)
+
+
+def choose_threshold(probs: NDArray[np.floating], labels: NDArray[np.integer],
+                     negative: NDArray[np.bool_], none_index: int) -> float:
+    """The threshold rule of the module docstring: maximise ``½ (positives recognised as
+    their class) + ½ (``negative`` items not recognised)`` over ``0.00 … 0.99``."""
+    probs = np.asarray(probs)
+    best_j, best_t = -1.0, 0.0
+    pred, p = probs.argmax(axis=1), probs.max(axis=1)
+    pos = labels != none_index
+    for t in np.round(np.arange(0, 1, 0.01), 2):
+        rec = (pred != none_index) & (p >= t)
+        hit = float((rec & (pred == labels))[pos].mean()) if pos.any() else 0.0
+        rej = float((~rec)[negative].mean()) if negative.any() else 0.0
+        j = 0.5 * (hit + rej)
+        if j > best_j + 1e-12:
+            best_j, best_t = j, float(t)
+    return best_t
+
+
+# ----------------------------------------------------------------------------- training
+
+
+class _Items:
+    """The drawings of one split by kind, and how each becomes a raster."""
+
+    def __init__(self, teacher: list[NDArray[np.float32]], human: list[NDArray[np.float32]],
+                 config: TrainConfig) -> None:
+        self.teacher, self.human, self.config = teacher, human, config
+
+    def raster(self, kind: int, index: int, rng: np.random.Generator,
+               train: bool) -> NDArray[np.float32]:
+        aug, spec = self.config.augment, self.config.net.raster
+        if kind == SCRIBBLE:
+            lines = scribble(rng)
+        elif kind == PARTIAL:
+            lines = partial(self.teacher[index], rng, aug)
+        else:
+            s = self.teacher[index] if kind == POSITIVE else self.human[index]
+            lines = augment(s, rng, aug) if train else stroke3_to_polylines(s)
+        return rasterise_polylines(lines, spec)
+
+
+def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
+    """Fixed validation rasters, labels and kinds (teacher valid, human, partial, scribble)."""
+    n_cls = len(data.classes)
+    items = _Items(data.valid.sketches, neg.valid, config)
+    rng = make_rng(derive_seed(config.seed, _VALID))
+    plan = [(POSITIVE, i, int(c)) for i, c in enumerate(data.valid.labels)]
+    plan += [(HUMAN, i, n_cls) for i in range(len(neg.valid))]
+    if len(data.valid.sketches):
+        plan += [(PARTIAL, int(i), n_cls)
+                 for i in rng.integers(len(data.valid.sketches), size=config.valid_extra)]
+    plan += [(SCRIBBLE, 0, n_cls)] * config.valid_extra
+    x = np.stack([items.raster(k, i, rng, False) for k, i, _ in plan])
+    return x, np.array([y for *_, y in plan]), np.array([k for k, *_ in plan])
+
+
+def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
+                rng: np.random.Generator) -> list[tuple[int, int, int]]:
+    n_cls = len(data.classes)
+    labels = np.asarray(data.train.labels)
+    plan: list[tuple[int, int, int]] = []
+    for c in range(n_cls):
+        idx = np.flatnonzero(labels == c)
+        if len(idx):
+            pick = rng.choice(idx, config.per_class, replace=len(idx) < config.per_class)
+            plan += [(POSITIVE, int(i), c) for i in pick]
+    plan += [(HUMAN, i, n_cls) for i in range(len(neg.train))]
+    plan += [(PARTIAL, int(i), n_cls)
+             for i in rng.integers(len(labels), size=config.partials)]
+    plan += [(SCRIBBLE, 0, n_cls)] * config.scribbles
+    return [plan[int(j)] for j in rng.permutation(len(plan))]
+
+
+@torch.no_grad()
+def _logits(net: RecogniserNet, x: NDArray[np.float32], device: torch.device) -> NDArray:
+    net.eval()
+    out = [net(torch.from_numpy(x[a:a + 512, None]).to(device)).float().cpu().numpy()
+           for a in range(0, len(x), 512)]
+    return np.concatenate(out)
+
+
+def _metrics(logits: NDArray, y: NDArray, kinds: NDArray, n_cls: int) -> dict[str, float]:
+    pred = logits.argmax(axis=1)
+    pos, neg = kinds == POSITIVE, kinds != POSITIVE
+    out = {"valid_nll": nll(logits, y, 1.0),
+           "valid_class_acc": float((pred[pos] == y[pos]).mean()) if pos.any() else 0.0,
+           "valid_none_rate": float((pred[neg] == n_cls).mean()) if neg.any() else 0.0}
+    human = kinds == HUMAN
+    if human.any():
+        out["valid_human_none_rate"] = float((pred[human] == n_cls).mean())
+    return out
+
+
+def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    fileio.write_bytes(path, buf.getvalue())
+
+
+def _lr(config: TrainConfig, epoch: int) -> float:
+    frac = epoch / max(1, config.epochs - 1)
+    return config.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
+          config: TrainConfig | None = None, *, resume: bool = False,
+          device: str | torch.device = "cpu", provenance: dict[str, Any] | None = None,
+          on_progress: Callable[[Progress], None] | None = None) -> Recogniser:
+    """Train a recogniser into ``out_dir`` (checkpoint each epoch; model + config at the end)
+    and return it. ``resume`` continues the checkpoint in ``out_dir`` exactly."""
+    config = config or TrainConfig()
+    dev = torch.device(device)
+    n_cls = len(data.classes)
+    if not len(data.train.sketches):
+        raise DataFormatError("the labelled set's train split is empty")
+    with folders.writing(out_dir, folders.RECOGNISER_RUN, resume=resume, option="-o") as out:
+        net = RecogniserNet(config.net, n_cls + 1)
+        init_weights(net, torch_generator(derive_seed(config.seed, _INIT)))
+        net.to(dev)
+        opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+        start, history, wall = 0, [], 0.0
+        if resume:
+            ck_path = out / CHECKPOINT
+            if not ck_path.is_file():
+                raise InputError(f"-o {out}: no {CHECKPOINT} to resume")
+            try:
+                ck = torch.load(ck_path, map_location=dev, weights_only=True)
+            except Exception as exc:  # torch raises many kinds on a bad file
+                raise InputError(f"{ck_path}: not a readable checkpoint ({exc})") from None
+            if ck.get("format") != CHECKPOINT_FORMAT or ck.get("config") != config.to_json():
+                raise InputError(f"{ck_path}: was written by a different training "
+                                 "configuration; resume with the same options")
+            net.load_state_dict(ck["net"])
+            opt.load_state_dict(ck["opt"])
+            start, history, wall = int(ck["epoch"]), list(ck["history"]), float(ck["wall_s"])
+        xv, yv, kv = _validation(data, negatives, config)
+        items = _Items(data.train.sketches, negatives.train, config)
+        bs = config.batch_size
+        for epoch in range(start, config.epochs):
+            t0 = time.perf_counter()
+            rng = make_rng(derive_seed(config.seed, _EPOCH, epoch))
+            gen = torch_generator(derive_seed(config.seed, _DROPOUT, epoch), dev)
+            for g in opt.param_groups:
+                g["lr"] = _lr(config, epoch)
+            plan = _epoch_plan(data, negatives, config, rng)
+            batches = math.ceil(len(plan) / bs)
+            net.train()
+            total = 0.0
+            for b in range(batches):
+                part = plan[b * bs:(b + 1) * bs]
+                x = np.stack([items.raster(k, i, rng, True) for k, i, _ in part])
+                y = torch.tensor([c for *_, c in part], device=dev)
+                loss = torch.nn.functional.cross_entropy(
+                    net(torch.from_numpy(x[:, None]).to(dev), gen), y)
+                if not torch.isfinite(loss):
+                    raise TrainingError(f"epoch {epoch + 1}, batch {b + 1}: the loss is {loss}")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += loss.item()
+                if on_progress:
+                    on_progress(Progress(epoch + 1, config.epochs, b + 1, batches, loss.item()))
+            stats = {"epoch": epoch + 1, "train_loss": total / batches,
+                     **_metrics(_logits(net, xv, dev), yv, kv, n_cls)}
+            wall += time.perf_counter() - t0
+            history.append(stats)
+            _save_checkpoint(out / CHECKPOINT, {
+                "format": CHECKPOINT_FORMAT, "config": config.to_json(), "epoch": epoch + 1,
+                "net": net.state_dict(), "opt": opt.state_dict(), "history": history,
+                "wall_s": wall})
+            if on_progress:
+                on_progress(Progress(epoch + 1, config.epochs, batches, batches,
+                                     stats["train_loss"], stats))
+        logits = _logits(net, xv, dev)
+        temperature = fit_temperature(logits, yv)
+        probs = softmax_t(logits, temperature)
+        threshold = choose_threshold(probs, yv, kv == HUMAN, n_cls)
+        meta = {
+            "held_out_negatives": list(negatives.split.held_out),
+            "validation_negatives": list(negatives.split.valid),
+            "training": {
+                **(provenance or {}),
+                "how": ("trained by `vinci recogniser train` on teacher Sketch-RNN samples of "
+                        "the classes and human Quick, Draw! drawings of the training negative "
+                        "classes (none of the held-out or validation ones), plus random "
+                        "scribbles and partial teacher drawings as 'none'"),
+                "config": config.to_json(),
+                "train_negatives": len(negatives.split.train),
+                "teacher_train_samples": len(data.train.sketches),
+                "epochs_run": history[-1]["epoch"] if history else 0,
+                "wall_s": round(wall, 1),
+                "valid_nll_before_calibration": nll(logits, yv, 1.0),
+                "valid_nll_after_calibration": nll(logits, yv, temperature),
+                "history": history,
+                "none_label": NONE,
+            },
+        }
+        rec = Recogniser(net.cpu(), data.classes, temperature, threshold, meta)
+        rec.save(out)
+        return rec
+
+
+def train_from_files(data_path: str | Path, negatives_dir: str | Path, out_dir: str | Path,
+                     config: TrainConfig | None = None, **kwargs: Any) -> Recogniser:
+    """:func:`train` on a labelled ``.npz`` of teacher samples and a Quick, Draw! folder."""
+    config = config or TrainConfig()
+    p = Path(data_path)
+    if not p.is_file():
+        raise DataFormatError(f"--data {p}: no such file")
+    data = load_labelled(p)
+    neg = load_negatives(negatives_dir, data.classes, config)
+    prov = {"teachers": p.name, "negatives": Path(negatives_dir).name}
+    return train(data, neg, out_dir, config, provenance=prov, **kwargs)
