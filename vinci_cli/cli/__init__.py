@@ -12,6 +12,7 @@ import typer
 
 from vinci_cli import __version__
 from vinci_cli.cli import (
+    classify,
     common,
     draw,
     models,
@@ -59,7 +60,7 @@ def root(
 
 
 for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio,
-               recogniser):
+               recogniser, classify):
     module.register(app)
 
 

@@ -1,0 +1,336 @@
+"""The raster recogniser: rasters, files, calibration, training, `vinci classify`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import SHARED
+from safetensors.torch import load_file, save_file
+from typer.testing import CliRunner
+
+from vinci_cli.cli import app
+from vinci_cli.creativity import recogniser as rmod
+from vinci_cli.creativity import recogniser_train as rt
+from vinci_cli.creativity.recogniser import (
+    NONE,
+    NetConfig,
+    Recogniser,
+    RecogniserNet,
+    init_weights,
+    load_recogniser,
+)
+from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
+from vinci_cli.seeding import make_rng, torch_generator
+from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
+from vinci_cli.sketch.strokes import polylines_to_stroke3
+from vinci_cli.sketch.thumbnail import RasterSpec, rasterise
+
+TINY_NET = NetConfig(size=32, channels=(4, 4, 8, 8), hidden=8)
+CLASSES = ("circle", "line", "square")
+
+
+def _tiny(seed: int = 0) -> Recogniser:
+    net = RecogniserNet(TINY_NET, len(CLASSES) + 1)
+    init_weights(net, torch_generator(seed))
+    return Recogniser(net, CLASSES, temperature=1.5, threshold=0.4, metadata={"note": "test"})
+
+
+@pytest.fixture
+def tiny_dir(tmp_path: Path) -> Path:
+    return _tiny().save(tmp_path / "rec")
+
+
+def _rect(w: float, h: float, x0: float = 10.0, y0: float = 20.0) -> np.ndarray:
+    pts = np.array([[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h], [x0, y0]])
+    return polylines_to_stroke3([pts])
+
+
+def _ink_box(img: np.ndarray) -> tuple[int, int, int, int]:
+    ys, xs = np.nonzero(img > 0.05)
+    return int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())
+
+
+# ----------------------------------------------------------------------------- rasters
+
+
+def test_raster_fits_the_box_keeps_aspect_and_repeats() -> None:
+    spec = RasterSpec(size=64, margin=4, line_width=2)
+    img = rasterise(_rect(200, 100), spec)
+    assert img.shape == (64, 64) and img.dtype == np.float32
+    assert 0 <= img.min() and img.max() <= 1 and img.sum() > 0
+    x0, y0, x1, y1 = _ink_box(img)
+    w, h = x1 - x0, y1 - y0
+    assert 54 <= w <= 59  # the long side spans size - 2 margin (+ the line width)
+    assert abs(w / h - 2.0) < 0.2  # aspect kept
+    assert abs((x0 + x1) / 2 - 31.5) <= 1 and abs((y0 + y1) / 2 - 31.5) <= 1  # centred
+    assert np.array_equal(img, rasterise(_rect(200, 100), spec))  # deterministic
+    # scale and position of the input do not matter
+    assert np.abs(img - rasterise(_rect(20, 10, -500, 3), spec)).mean() < 0.01
+
+
+def test_raster_of_a_dot_and_of_nothing() -> None:
+    dot = rasterise(np.array([[5.0, 5.0, 1.0]], np.float32))
+    assert dot.sum() > 0 and dot[30:34, 30:34].max() > 0
+    assert rasterise(np.zeros((0, 3), np.float32)).sum() == 0
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def test_save_load_round_trip(tiny_dir: Path) -> None:
+    rec = Recogniser.load(tiny_dir)
+    assert rec.classes == CLASSES and rec.temperature == 1.5 and rec.threshold == 0.4
+    assert rec.metadata["note"] == "test"
+    cfg = json.loads((tiny_dir / "config.json").read_text())
+    assert cfg["format"] == "vinci-recogniser" and cfg["format_version"] == 1
+    sketches = [_rect(30, 10), _rect(5, 40)]
+    again = Recogniser.load(rec.save(tiny_dir.parent / "again"))
+    assert np.array_equal(rec.logits(sketches), again.logits(sketches))
+    fresh = _tiny()
+    assert np.allclose(fresh.logits(sketches), rec.logits(sketches), atol=0.05)  # float16
+
+
+def test_bad_recogniser_folders_are_typed_errors(tiny_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ModelNotFoundError, match="no such recogniser"):
+        Recogniser.load(tmp_path / "nope")
+    cfg, weights = tiny_dir / "config.json", tiny_dir / "model.safetensors"
+    good_cfg, good_w = cfg.read_text(), weights.read_bytes()
+
+    cfg.write_text("{not json")
+    with pytest.raises(ModelFormatError, match=r"config\.json"):
+        Recogniser.load(tiny_dir)
+    cfg.write_text(json.dumps({**json.loads(good_cfg), "format_version": 99}))
+    with pytest.raises(ModelFormatError, match="format_version"):
+        Recogniser.load(tiny_dir)
+    cfg.write_text(json.dumps({**json.loads(good_cfg), "classes": ["a", "b"]}))
+    with pytest.raises(ModelFormatError, match="shape"):
+        Recogniser.load(tiny_dir)
+    cfg.write_text(good_cfg)
+
+    weights.write_bytes(good_w[: len(good_w) // 2])
+    with pytest.raises(ModelFormatError, match=r"model\.safetensors"):
+        Recogniser.load(tiny_dir)
+    weights.write_bytes(good_w)
+    state = load_file(str(weights))
+    state["out.bias"] = torch.full_like(state["out.bias"], float("nan"))
+    save_file(state, str(weights))
+    with pytest.raises(ModelFormatError, match="NaN"):
+        Recogniser.load(tiny_dir)
+    weights.unlink()
+    with pytest.raises(ModelNotFoundError, match=r"model\.safetensors"):
+        Recogniser.load(tiny_dir)
+
+
+def test_probabilities_sum_to_one_and_verdicts_follow_them() -> None:
+    rec = _tiny()
+    sketches = [_rect(30, 10), _rect(5, 40), np.array([[0, 0, 1.0]], np.float32)]
+    probs = rec.probabilities(sketches)
+    assert probs.shape == (3, 4) and np.allclose(probs.sum(axis=1), 1.0)
+    for v, row in zip(rec.classify(sketches, top=4), probs, strict=True):
+        assert v.p == pytest.approx(row.max()) and v.label == rec.labels[int(row.argmax())]
+        assert v.recognized == (v.label != NONE and v.p >= rec.threshold)
+        assert [c for c, _ in v.top] == [rec.labels[int(j)] for j in np.argsort(-row)]
+    with pytest.raises(InputError, match="--top"):
+        rec.classify(sketches, top=0)
+
+
+def test_temperature_scaling_lowers_validation_nll() -> None:
+    rng = make_rng(0)
+    labels = rng.integers(0, 5, 400)
+    logits = rng.normal(0, 1, (400, 5))
+    logits[np.arange(400), labels] += 2.0
+    logits *= 4.0  # overconfident
+    t = rt.fit_temperature(logits, labels)
+    assert t > 1.5
+    assert rt.nll(logits, labels, t) < rt.nll(logits, labels, 1.0) - 0.1
+
+
+def test_threshold_rule() -> None:
+    # two positives (class 0 p 0.9, class 1 p 0.6), two negatives called class 0 at 0.5, 0.7
+    probs = np.array([[0.9, 0.05, 0.05], [0.2, 0.6, 0.2], [0.5, 0.2, 0.3], [0.7, 0.1, 0.2]])
+    labels = np.array([0, 1, 2, 2])
+    t = rt.choose_threshold(probs, labels, labels == 2, none_index=2)
+    assert t == pytest.approx(0.51)  # both positives kept, one negative rejected
+
+
+# ----------------------------------------------------------------------------- embedded
+
+
+def test_embedded_recogniser_calls_scribbles_none() -> None:
+    if not (rmod.ASSET_DIR / rmod.WEIGHTS_FILE).is_file():
+        pytest.skip("no embedded recogniser installed in this checkout")
+    rec = load_recogniser()
+    assert len(rec.classes) == 24 and len(rec.metadata["held_out_negatives"]) == 60
+    rng = make_rng(1234)
+    sketches = [polylines_to_stroke3(rt.scribble(rng)) for _ in range(20)]
+    verdicts = rec.classify(sketches)
+    assert sum(not v.recognized for v in verdicts) >= 15
+
+
+def test_no_recogniser_installed_is_exit_1(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                          runner: CliRunner) -> None:
+    monkeypatch.setattr(rmod, "ASSET_DIR", tmp_path / "empty")
+    sketch = tmp_path / "s.json"
+    sketch.write_text(json.dumps({"strokes": _rect(10, 10).tolist()}))
+    result = runner.invoke(app, ["classify", str(sketch)])
+    assert result.exit_code == 1
+    assert "no recogniser is installed" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def _files(tmp_path: Path) -> dict[str, Path]:
+    js = tmp_path / "two.json"
+    js.write_text(json.dumps([{"strokes": _rect(30, 10).tolist()},
+                              {"strokes": _rect(10, 30).tolist()}]))
+    nd = tmp_path / "one.ndjson"
+    nd.write_text(json.dumps({"word": "square", "drawing": [[[0, 50, 50, 0, 0],
+                                                            [0, 0, 50, 50, 0]]]}) + "\n")
+    svg = tmp_path / "one.svg"
+    svg.write_text('<svg xmlns="http://www.w3.org/2000/svg" width="100" height="100">'
+                   '<polyline points="10,10 90,10 90,90" /></svg>')
+    return {"json": js, "ndjson": nd, "svg": svg}
+
+
+def test_classify_json_ndjson_svg(tmp_path: Path, tiny_dir: Path, runner: CliRunner) -> None:
+    f = _files(tmp_path)
+    result = runner.invoke(app, ["classify", str(f["json"]), str(f["ndjson"]), str(f["svg"]),
+                                 "--json", "--top", "2", "--recogniser", str(tiny_dir),
+                                 "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    docs = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [(Path(d["file"]).name, d["index"]) for d in docs] == [
+        ("two.json", 0), ("two.json", 1), ("one.ndjson", 0), ("one.svg", 0)]
+    for d in docs:
+        assert set(d) == {"file", "index", "class", "p", "recognized", "top"}
+        assert d["class"] in (*CLASSES, NONE) and len(d["top"]) == 2
+        assert d["top"][0] == [d["class"], d["p"]]
+    table = runner.invoke(app, ["classify", str(f["svg"]), "--recogniser", str(tiny_dir)])
+    assert table.exit_code == 0 and "one.svg #0:" in table.stdout
+
+
+@pytest.mark.parametrize("case", ["missing", "unknown-suffix", "bad-json", "top0", "bad-rec"])
+def test_classify_bad_input_is_one_line_exit_2(case: str, tmp_path: Path, tiny_dir: Path,
+                                               runner: CliRunner) -> None:
+    f = _files(tmp_path)
+    args = {"missing": [str(tmp_path / "nope.json")],
+            "unknown-suffix": [str(tmp_path / "x.png")],
+            "bad-json": [str(tmp_path / "bad.json")],
+            "top0": [str(f["json"]), "--top", "0"],
+            "bad-rec": [str(f["json"])]}[case]
+    (tmp_path / "x.png").write_bytes(b"\x89PNG")
+    (tmp_path / "bad.json").write_text("[{")
+    rec = str(tmp_path / "norec") if case == "bad-rec" else str(tiny_dir)
+    result = runner.invoke(app, ["classify", *args, "--recogniser", rec])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.output
+    want = {"missing": "nope.json", "unknown-suffix": "x.png", "bad-json": "bad.json",
+            "top0": "--top", "bad-rec": "norec"}[case]
+    assert want in lines[0]
+
+
+@pytest.mark.skipif(not (SHARED / "models" / "sketch-rnn-js").is_dir(),
+                    reason=f"needs the shared Sketch-RNN models at {SHARED} (absent here)")
+def test_classify_with_the_bank(tmp_path: Path, tiny_dir: Path, runner: CliRunner) -> None:
+    bank = tmp_path / "bank"
+    bank.mkdir()
+    for name in ("bear", "pool"):
+        (bank / f"{name}.gen.json").symlink_to(SHARED / "models" / "sketch-rnn-js"
+                                               / f"{name}.gen.json")
+    f = _files(tmp_path)
+    result = runner.invoke(app, ["classify", str(f["ndjson"]), "--json", "--recogniser",
+                                 str(tiny_dir), "--bank", str(bank)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["bank"]["class"] in ("bear", "pool") and 0 <= doc["bank"]["p"] <= 1
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def _toy_data(tmp_path: Path) -> tuple[LabelledSet, rt.Negatives]:
+    rng = make_rng(7)
+
+    def shape(c: int) -> np.ndarray:
+        t = np.linspace(0, 2 * np.pi, 12)
+        if c == 0:
+            pts = np.column_stack([np.cos(t), np.sin(t)]) * 50 + rng.normal(0, 2, (12, 2))
+        elif c == 1:
+            pts = np.array([[0, 0], [100, rng.uniform(-10, 10)]])
+        else:
+            pts = np.array([[0, 0], [60, 0], [60, 60], [0, 60], [0, 0]]) + rng.normal(0, 2, 2)
+        return polylines_to_stroke3([pts])
+
+    def split(n: int) -> LabelledSplit:
+        labels = np.arange(n) % 3
+        return LabelledSplit([shape(int(c)) for c in labels], labels.astype(np.int64))
+
+    data = LabelledSet(CLASSES, split(24), split(9), split(0))
+    neg_dir = tmp_path / "qd"
+    neg_dir.mkdir()
+    for k in range(5):
+        lines = [json.dumps({"word": f"neg{k}", "drawing": [
+            [[int(v) for v in rng.integers(0, 255, 4)], [int(v) for v in rng.integers(0, 255, 4)]]
+        ]}) for _ in range(3)]
+        (neg_dir / f"neg {k}.ndjson").write_text("\n".join(lines) + "\n")
+    (neg_dir / "circle.ndjson").write_text((neg_dir / "neg 0.ndjson").read_text())  # a class
+    config = _toy_config()
+    neg = rt.load_negatives(neg_dir, CLASSES, config)
+    assert "circle" not in neg.split.train + neg.split.valid + neg.split.held_out
+    assert len(neg.split.held_out) == 2 and len(neg.split.valid) == 1
+    return data, neg
+
+
+def _toy_config() -> rt.TrainConfig:
+    return rt.TrainConfig(epochs=2, per_class=6, scribbles=6, partials=6, batch_size=16,
+                          held_out=2, valid_classes=1, valid_extra=4, net=TINY_NET, seed=3)
+
+
+def _weights(rec: Recogniser) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in rec.net.state_dict().items()}
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_training_is_seeded_and_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    config = _toy_config()
+    a = rt.train(data, neg, tmp_path / "a", config)
+    b = rt.train(data, neg, tmp_path / "b", config)
+    wa, wb = _weights(a), _weights(b)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert a.temperature == b.temperature and a.threshold == b.threshold
+    assert Recogniser.load(tmp_path / "a").metadata["held_out_negatives"] == list(
+        neg.split.held_out)
+
+    def stop_after_first_epoch(p: rt.Progress) -> None:
+        if p.valid is not None and p.epoch == 1:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        rt.train(data, neg, tmp_path / "c", config, on_progress=stop_after_first_epoch)
+    assert (tmp_path / "c" / rt.CHECKPOINT).is_file()
+    assert not (tmp_path / "c" / "model.safetensors").exists()
+    with pytest.raises(InputError, match="already holds"):
+        rt.train(data, neg, tmp_path / "c", config)
+    c = rt.train(data, neg, tmp_path / "c", config, resume=True)
+    wc = _weights(c)
+    assert all(torch.equal(wa[k], wc[k]) for k in wa)
+    assert c.temperature == a.temperature and c.threshold == a.threshold
+    with pytest.raises(InputError, match="different training"):
+        rt.train(data, neg, tmp_path / "c", rt.TrainConfig(**{**config.__dict__, "seed": 4}),
+                 resume=True)
+
+
+def test_quickdraw_names() -> None:
+    assert rt.quickdraw_name("antyoga") == "yoga"
+    assert rt.quickdraw_name("diving_board") == "diving board"
