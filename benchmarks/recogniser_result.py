@@ -1,0 +1,156 @@
+"""The recogniser (and the likelihood bank) on human Quick, Draw! drawings.
+
+    python benchmarks/recogniser_result.py [--recogniser DIR] [--quickdraw DIR]
+        [--bank DIR | --no-bank] [--out docs/img/recogniser-confusion.png] [--threads 1]
+
+(a) the 25 human drawings of each of the 24 model classes (the test set: never trained or
+validated on): top-1 over the 24 classes (argmax with "none" left out), the share
+*recognised* (as any class) and the share recognised as the right class;
+(b) the human drawings of the 60 negative classes the recogniser's config names as held out:
+the share called "none" or below the threshold (not recognised); (c) the 24×25 confusion
+matrix (rows: true class; columns: top-1 class, plus a "none" column for the drawings the
+recogniser calls none) as a PNG; (d) the likelihood bank (one Sketch-RNN per class, lowest
+per-step NLL, :class:`vinci_cli.creativity.bank.ClassBank`) on the same drawings. Prints a
+markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+if not SHARED.is_dir():
+    SHARED = Path("/work/shared")
+
+
+def confusion_png(confusion: np.ndarray, rows: list[str], cols: list[str], title: str,
+                  path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vinci_cli.fileio import write_bytes
+
+    fig, ax = plt.subplots(figsize=(10, 8.5))
+    im = ax.imshow(confusion, cmap="Blues", vmin=0, vmax=max(1, int(confusion.sum(1).max())))
+    ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=8)
+    ax.set_yticks(range(len(rows)), rows, fontsize=8)
+    ax.set_xlabel("recogniser's top class (last column: its verdict was 'none')")
+    ax.set_ylabel("what the person drew (25 Quick, Draw! drawings each)")
+    for i in range(confusion.shape[0]):
+        for j in range(confusion.shape[1]):
+            if confusion[i, j]:
+                colour = "white" if confusion[i, j] > confusion.max() / 2 else "black"
+                ax.text(j, i, str(confusion[i, j]), ha="center", va="center", fontsize=6,
+                        color=colour)
+    ax.axvline(len(rows) - 0.5, color="grey", lw=0.8)
+    ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recogniser", type=Path, default=None,
+                    help="recogniser folder (default: the embedded one)")
+    ap.add_argument("--quickdraw", type=Path, default=SHARED / "data" / "quickdraw-25")
+    ap.add_argument("--bank", type=Path, default=SHARED / "models" / "sketch-rnn-js")
+    ap.add_argument("--no-bank", action="store_true", help="skip the likelihood bank")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "img" /
+                    "recogniser-confusion.png")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from vinci_cli.creativity.recogniser import NONE, load_recogniser
+    from vinci_cli.creativity.recogniser_train import quickdraw_name, read_classes
+
+    rec = load_recogniser(args.recogniser)
+    classes = list(rec.classes)
+    k = len(classes)
+    pos, truth = [], []
+    for i, c in enumerate(classes):
+        got = read_classes(args.quickdraw, [quickdraw_name(c)])
+        pos += got
+        truth += [i] * len(got)
+    truth_a = np.array(truth)
+    held = list(rec.metadata.get("held_out_negatives", []))
+    neg = read_classes(args.quickdraw, held)
+
+    t0 = time.perf_counter()
+    p_pos = rec.probabilities(pos)
+    p_neg = rec.probabilities(neg)
+    t_rec = time.perf_counter() - t0
+    top1 = p_pos[:, :k].argmax(axis=1)
+    v_pos = rec.verdicts(p_pos, top=1)
+    v_neg = rec.verdicts(p_neg, top=1)
+    r = {
+        "top1": float((top1 == truth_a).mean()),
+        "recognised": float(np.mean([v.recognized for v in v_pos])),
+        "recognised_right": float(np.mean([v.recognized and v.label == classes[t]
+                                           for v, t in zip(v_pos, truth, strict=True)])),
+        "neg_rejected": float(np.mean([not v.recognized for v in v_neg])),
+        "neg_none": float(np.mean([v.label == NONE for v in v_neg])),
+    }
+    confusion = np.zeros((k, k + 1), dtype=int)
+    for t, p, v in zip(truth, top1, v_pos, strict=True):
+        confusion[t, k if v.label == NONE else p] += 1
+    confusion_png(
+        confusion, classes, [*classes, NONE],
+        f"Recogniser on human drawings: top-1 {r['top1']:.1%} (argmax over the 24 classes); "
+        f"a row's 'none' cell counts the drawings called none", args.out)
+
+    b: dict[str, float] | None = None
+    t_bank = 0.0
+    if not args.no_bank and args.bank.is_dir():
+        from vinci_cli.creativity.bank import ClassBank
+
+        bank = ClassBank.load(args.bank)
+        order = [bank.index(c) for c in classes]
+        t0 = time.perf_counter()
+        c_pos = bank.classify(pos)
+        c_neg = bank.classify(neg)
+        t_bank = time.perf_counter() - t0
+        b = {
+            "top1": float(np.mean([order.index(c.index) == t
+                                   for c, t in zip(c_pos, truth, strict=True)])),
+            "recognised": float(np.mean([c.recognised for c in c_pos])),
+            "recognised_right": float(np.mean([c.recognised and order.index(c.index) == t
+                                               for c, t in zip(c_pos, truth, strict=True)])),
+            "neg_rejected": float(np.mean([not c.recognised for c in c_neg])),
+        }
+
+    def cell(d: dict[str, float] | None, key: str) -> str:
+        return "—" if d is None or key not in d else f"{d[key]:.1%}"
+
+    print(f"{len(pos)} human drawings of {k} classes; {len(neg)} of {len(held)} held-out "
+          f"negative classes; recogniser {t_rec:.1f} s (T = {rec.temperature:.3f}, "
+          f"threshold {rec.threshold:.2f}), bank {t_bank:.1f} s")
+    print()
+    print("| measure | recogniser | likelihood bank |")
+    print("| --- | --- | --- |")
+    rows = [("top-1 on the human drawings of the 24 classes", "top1"),
+            ("recognised (any class)", "recognised"),
+            ("recognised as the right class", "recognised_right"),
+            ("held-out negatives not recognised (none or below threshold)", "neg_rejected"),
+            ("held-out negatives called 'none'", "neg_none")]
+    for label, key in rows:
+        print(f"| {label} | {cell(r, key)} | {cell(b, key)} |")
+    print()
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
