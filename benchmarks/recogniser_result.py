@@ -7,9 +7,9 @@
 validated on): top-1 over the 24 classes (argmax with "none" left out), the share
 *recognised* (as any class) and the share recognised as the right class;
 (b) the human drawings of the 60 negative classes the recogniser's config names as held out:
-the share called "none" or below the threshold (not recognised); (c) the 24×25 confusion
-matrix (rows: true class; columns: top-1 class, plus a "none" column for the drawings the
-recogniser calls none) as a PNG; (d) the likelihood bank (one Sketch-RNN per class, lowest
+the share called "none" or below the threshold (not recognised); (c) the 24×24 confusion
+matrix of the top-1 (rows: true class), plus a column counting each row's drawings whose
+verdict is "none", as a PNG; (d) the likelihood bank (one Sketch-RNN per class, lowest
 per-step NLL, :class:`vinci_cli.creativity.bank.ClassBank`) on the same drawings. Prints a
 markdown table.
 """
@@ -43,7 +43,7 @@ def confusion_png(confusion: np.ndarray, rows: list[str], cols: list[str], title
     im = ax.imshow(confusion, cmap="Blues", vmin=0, vmax=max(1, int(confusion.sum(1).max())))
     ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=8)
     ax.set_yticks(range(len(rows)), rows, fontsize=8)
-    ax.set_xlabel("recogniser's top class (last column: its verdict was 'none')")
+    ax.set_xlabel("recogniser's top class among the 24")
     ax.set_ylabel("what the person drew (25 Quick, Draw! drawings each)")
     for i in range(confusion.shape[0]):
         for j in range(confusion.shape[1]):
@@ -68,6 +68,9 @@ def main() -> None:
     ap.add_argument("--quickdraw", type=Path, default=SHARED / "data" / "quickdraw-25")
     ap.add_argument("--bank", type=Path, default=SHARED / "models" / "sketch-rnn-js")
     ap.add_argument("--no-bank", action="store_true", help="skip the likelihood bank")
+    ap.add_argument("--bank-negatives", type=int, default=10,
+                    help="held-out drawings per class the bank scores (it takes ~0.26 s a "
+                         "drawing on one core; 25 = all)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "img" /
                     "recogniser-confusion.png")
     ap.add_argument("--threads", type=int, default=1)
@@ -106,11 +109,13 @@ def main() -> None:
     }
     confusion = np.zeros((k, k + 1), dtype=int)
     for t, p, v in zip(truth, top1, v_pos, strict=True):
-        confusion[t, k if v.label == NONE else p] += 1
+        confusion[t, p] += 1
+        confusion[t, k] += v.label == NONE
     confusion_png(
-        confusion, classes, [*classes, NONE],
-        f"Recogniser on human drawings: top-1 {r['top1']:.1%} (argmax over the 24 classes); "
-        f"a row's 'none' cell counts the drawings called none", args.out)
+        confusion, classes, [*classes, "(called none)"],
+        f"Recogniser on human drawings: top-1 {r['top1']:.1%} over the 24 classes ('none' "
+        f"left out);\nlast column: how many of the row's drawings its verdict calls 'none'",
+        args.out)
 
     b: dict[str, float] | None = None
     t_bank = 0.0
@@ -121,8 +126,12 @@ def main() -> None:
         order = [bank.index(c) for c in classes]
         t0 = time.perf_counter()
         c_pos = bank.classify(pos)
-        c_neg = bank.classify(neg)
+        per = max(1, args.bank_negatives)
+        neg_b = [s for name in held
+                 for s in read_classes(args.quickdraw, [name])[:per]]
+        c_neg = bank.classify(neg_b)
         t_bank = time.perf_counter() - t0
+        n_bank_neg = len(neg_b)
         b = {
             "top1": float(np.mean([order.index(c.index) == t
                                    for c, t in zip(c_pos, truth, strict=True)])),
@@ -137,7 +146,11 @@ def main() -> None:
 
     print(f"{len(pos)} human drawings of {k} classes; {len(neg)} of {len(held)} held-out "
           f"negative classes; recogniser {t_rec:.1f} s (T = {rec.temperature:.3f}, "
-          f"threshold {rec.threshold:.2f}), bank {t_bank:.1f} s")
+          f"threshold {rec.threshold:.2f})")
+    if b is not None:
+        print(f"likelihood bank ({args.bank}, lowest per-step NLL, margin >= "
+              f"{bank.config.min_margin}): the {len(pos)} drawings and {n_bank_neg} held-out "
+              f"drawings (the first {per} of each class), {t_bank:.0f} s")
     print()
     print("| measure | recogniser | likelihood bank |")
     print("| --- | --- | --- |")

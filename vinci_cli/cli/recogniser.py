@@ -34,15 +34,16 @@ def _callback(progress: Any, task: Any):
 
 @recogniser_app.command("train")
 def train(
-    data: Annotated[Path, typer.Option("--data", help="Labelled .npz of teacher samples "
-                                       "(the classes).")],
+    data: Annotated[list[Path], typer.Option("--data", help="Labelled .npz of teacher "
+                                             "samples (the classes); repeat to merge several "
+                                             "with the same classes.")],
     negatives: Annotated[Path, typer.Option("--negatives", help="Folder of Quick, Draw! "
                                             "CLASS.ndjson files; those not among the classes "
                                             "are 'none' (some held out).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (a new or empty one, "
                                       "or this training's with --resume).")],
     epochs: Annotated[int | None, typer.Option(
-        help="Training epochs. [default: 8]")] = None,
+        help="Training epochs. [default: 9]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     threads: Annotated[int, typer.Option(help="Torch CPU threads.")] = 1,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the checkpoint in -o "

@@ -53,12 +53,12 @@ class NetConfig:
     """Blank pixels between the sketch's bounding box and the raster's edge."""
     line_width: float = 2.0
     """Line width of the raster (pixels)."""
-    channels: tuple[int, int, int, int] = (16, 32, 64, 128)
+    channels: tuple[int, int, int, int] = (24, 48, 96, 128)
     """Output channels of the four convolutions (each with BatchNorm and ReLU; the first two
     stride 2, the last two followed by a 2×2 max-pool)."""
     hidden: int = 128
     """Units of the fully connected layer before the logits."""
-    dropout: float = 0.3
+    dropout: float = 0.2
     """Dropout before the last layer while training (0: none)."""
 
     def __post_init__(self) -> None:

@@ -52,7 +52,7 @@ from vinci_cli.creativity.recogniser import (
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.formats import read_ndjson
-from vinci_cli.sketch.labelled import LabelledSet, load_labelled
+from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, load_labelled
 from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
 from vinci_cli.sketch.thumbnail import rasterise_polylines
 
@@ -70,9 +70,11 @@ Polylines = list[NDArray[np.float64]]
 class Augment:
     """The random changes made to a training drawing each time it is seen."""
 
+    flip: float = 0.5
+    """Probability of mirroring the drawing left-right."""
     rotation: float = 15.0
     """Largest rotation either way, degrees."""
-    aspect: float = 0.25
+    aspect: float = 0.15
     """The x/y scales are ``exp(±a)`` apart at most (``x·e^u``, ``y·e^−u``, ``|u| ≤ a``)."""
     stroke_drop: float = 0.1
     """Probability of dropping each whole stroke (drawings of 3 strokes or more; one stays)."""
@@ -88,13 +90,13 @@ class Augment:
 class TrainConfig:
     """Everything that decides a recogniser training (two equal configs train equal nets)."""
 
-    epochs: int = 8
+    epochs: int = 9
     """Passes; each draws fresh augmentations."""
-    per_class: int = 1200
+    per_class: int = 1000
     """Teacher samples of each class per epoch (drawn without replacement when possible)."""
-    scribbles: int = 3000
+    scribbles: int = 2000
     """Random scribbles ("none") per epoch."""
-    partials: int = 3000
+    partials: int = 2000
     """Partial teacher drawings ("none") per epoch."""
     batch_size: int = 128
     """Drawings per Adam step."""
@@ -207,11 +209,14 @@ def load_negatives(folder: str | Path, classes: Sequence[str], config: TrainConf
 # ----------------------------------------------------------------------------- augmentation
 
 
-def transform(lines: Polylines, angle_deg: float, log_aspect: float) -> Polylines:
-    """Rotate by ``angle_deg`` and stretch x by ``e^a``, y by ``e^−a`` (pure)."""
+def transform(lines: Polylines, angle_deg: float, log_aspect: float,
+              mirror: bool = False) -> Polylines:
+    """Mirror left-right (``mirror``), stretch x by ``e^a``, y by ``e^−a``, and rotate by
+    ``angle_deg`` (pure)."""
     t = math.radians(angle_deg)
     rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    m = rot @ np.diag([math.exp(log_aspect), math.exp(-log_aspect)])
+    sx = -math.exp(log_aspect) if mirror else math.exp(log_aspect)
+    m = rot @ np.diag([sx, math.exp(-log_aspect)])
     return [np.asarray(p, dtype=np.float64) @ m.T for p in lines]
 
 
@@ -227,7 +232,7 @@ def augment(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment
             keep[int(rng.integers(len(lines)))] = True
         lines = [p for p, k in zip(lines, keep, strict=True) if k]
     return transform(lines, rng.uniform(-aug.rotation, aug.rotation),
-                     rng.uniform(-aug.aspect, aug.aspect))
+                     rng.uniform(-aug.aspect, aug.aspect), bool(rng.random() < aug.flip))
 
 
 def partial(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment) -> Polylines:
@@ -485,14 +490,38 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         return rec
 
 
-def train_from_files(data_path: str | Path, negatives_dir: str | Path, out_dir: str | Path,
-                     config: TrainConfig | None = None, **kwargs: Any) -> Recogniser:
-    """:func:`train` on a labelled ``.npz`` of teacher samples and a Quick, Draw! folder."""
+def merge_labelled(sets: Sequence[LabelledSet], names: Sequence[str]) -> LabelledSet:
+    """One labelled set of several with the same classes (splits concatenated in order)."""
+    first = sets[0]
+    for other, name in zip(sets[1:], names[1:], strict=True):
+        if other.classes != first.classes:
+            raise DataFormatError(f"--data {name}: its classes differ from those of "
+                                  f"{names[0]}")
+    if len(sets) == 1:
+        return first
+
+    def cat(split: str) -> LabelledSplit:
+        parts = [s.split(split) for s in sets]
+        return LabelledSplit([x for p in parts for x in p.sketches],
+                             np.concatenate([p.labels for p in parts]).astype(np.int64))
+
+    return LabelledSet(first.classes, cat("train"), cat("valid"), cat("test"))
+
+
+def train_from_files(data_paths: str | Path | Sequence[str | Path], negatives_dir: str | Path,
+                     out_dir: str | Path, config: TrainConfig | None = None,
+                     **kwargs: Any) -> Recogniser:
+    """:func:`train` on labelled ``.npz`` files of teacher samples (one or several with the
+    same classes) and a Quick, Draw! folder."""
     config = config or TrainConfig()
-    p = Path(data_path)
-    if not p.is_file():
-        raise DataFormatError(f"--data {p}: no such file")
-    data = load_labelled(p)
+    paths = [Path(data_paths)] if isinstance(data_paths, str | Path) else [
+        Path(p) for p in data_paths]
+    if not paths:
+        raise InputError("--data: give at least one labelled .npz")
+    for p in paths:
+        if not p.is_file():
+            raise DataFormatError(f"--data {p}: no such file")
+    data = merge_labelled([load_labelled(p) for p in paths], [str(p) for p in paths])
     neg = load_negatives(negatives_dir, data.classes, config)
-    prov = {"teachers": p.name, "negatives": Path(negatives_dir).name}
+    prov = {"teachers": [p.name for p in paths], "negatives": Path(negatives_dir).name}
     return train(data, neg, out_dir, config, provenance=prov, **kwargs)
