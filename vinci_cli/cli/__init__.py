@@ -12,10 +12,12 @@ import typer
 
 from vinci_cli import __version__
 from vinci_cli.cli import (
+    classify,
     common,
     draw,
     models,
     pretrain,
+    recogniser,
     rewards,
     score,
     studio,
@@ -57,7 +59,8 @@ def root(
     common.STATE.verbose = verbose
 
 
-for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio):
+for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio,
+               recogniser, classify):
     module.register(app)
 
 
