@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -73,6 +73,20 @@ def register(app: typer.Typer) -> None:
         form: Annotated[
             str | None, typer.Option("--form", help="A (parallel lines) or B (circles).",
                                      show_default=SHOWN_DEFAULTS["form"])
+        ] = None,
+        judge: Annotated[
+            str | None,
+            typer.Option("--judge", metavar="recogniser|bank",
+                         help="Who says what a response is: the raster recogniser "
+                         "(--recogniser, default the embedded one) or the likelihood bank "
+                         "(--bank). docs/torrance.md says why the recogniser is the default.",
+                         show_default="bank when --bank is given, else recogniser"),
+        ] = None,
+        recogniser: Annotated[
+            Path | None,
+            typer.Option("--recogniser", metavar="DIR",
+                         help="A recogniser folder (`vinci recogniser train`) for --judge "
+                         "recogniser.", show_default="the embedded recogniser"),
         ] = None,
         bank: Annotated[
             str | None,
@@ -148,11 +162,20 @@ def register(app: typer.Typer) -> None:
         # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
         from vinci_cli import folders
         from vinci_cli.creativity import bank as classify
+        from vinci_cli.creativity.judge import BankJudge, RecogniserJudge
+        from vinci_cli.creativity.recogniser import load_recogniser
         from vinci_cli.creativity import run as battery_run
         from vinci_cli.creativity import subjects as subj
         from vinci_cli.errors import InputError, VinciError
         from vinci_cli.model import store
 
+        judge_kind = judge or ("bank" if bank is not None else "recogniser")
+        if judge_kind not in ("recogniser", "bank"):
+            raise InputError(f"--judge {judge!r}: use 'recogniser' or 'bank'")
+        if judge_kind == "recogniser" and bank is not None:
+            raise InputError("--bank goes with --judge bank")
+        if judge_kind == "bank" and recogniser is not None:
+            raise InputError("--recogniser goes with --judge recogniser")
         if list_:
             if form is not None and form.upper() not in FORMS:
                 raise InputError(f"--form {form!r}: use A (parallel lines) or B (circles)")
@@ -205,11 +228,16 @@ def register(app: typer.Typer) -> None:
 
             responders = [subj.Responder(s, run.max_len, trust=trust_run) for s in subjects]
             responders += persons
-            progress.update(task, description="loading the class bank")
-            the_bank = classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg)
-            step("loaded the class bank")
+            if judge_kind == "bank":
+                progress.update(task, description="loading the class bank")
+                the_judge: Any = BankJudge(
+                    classify.ClassBank.load(bank or classify.default_bank_spec(), bank_cfg))
+            else:
+                progress.update(task, description="loading the recogniser")
+                the_judge = RecogniserJudge(load_recogniser(recogniser))
+            step(f"loaded the {judge_kind}")
             ref = (ref_spec, store.load_model(ref_spec)) if use_ref else None
-            doc = battery_run.run_battery(responders, items, the_bank, ref, str(output), run,
+            doc = battery_run.run_battery(responders, items, the_judge, ref, str(output), run,
                                           scoring, on_step=step)
             progress.update(task, completed=total, description="done")
         if not is_tty() and not doc["failures"]:  # with failures, the error line says it

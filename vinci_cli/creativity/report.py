@@ -169,7 +169,15 @@ def render_html(doc: Mapping[str, Any], out_dir: str | Path | None = None) -> st
     """The report page for a ``scores.json`` document (a complete HTML string)."""
     subjects = doc["subjects"]
     failures = doc.get("failures") or []
-    bank = doc["bank"]
+    judge = doc.get("judge") or {"judge": "bank", **doc["bank"]}
+    if judge["judge"] == "bank":
+        judged = (f'class bank of {len(judge["classes"])} classes (β = {_e(judge["beta"])}, '
+                  f'margin ≥ {_e(judge["min_margin"])}'
+                  + (f', best NLL ≤ {_e(judge["max_nll"])}' if judge.get("max_nll") is not None
+                     else "") + ")")
+    else:
+        judged = (f'judged by the recogniser ({len(judge["classes"])} classes + none, '
+                  f'p ≥ {_e(judge["threshold"])})')
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -178,10 +186,7 @@ def render_html(doc: Mapping[str, Any], out_dir: str | Path | None = None) -> st
         "<h1>Vinci — Torrance-style figural test</h1>",
         f'<p class="meta">Form {_e(doc["form"])} · seed {_e(doc["seed"])} · '
         f'{_e(doc["responses_per_item"])} responses per item · {len(doc["items"])} items · '
-        f'class bank of {len(bank["classes"])} classes (β = {_e(bank["beta"])}, '
-        f'margin ≥ {_e(bank["min_margin"])}'
-        + (f', best NLL ≤ {_e(bank["max_nll"])}' if bank.get("max_nll") is not None else "")
-        + ') · surprise under '
+        f'{judged} · surprise under '
         f'{_e(doc.get("reference_model") or "no reference model (surprise not scored)")} · '
         f'vinci {_e(doc.get("vinci_version", "?"))}. Seed in '
         '<span class="seedkey">red</span>, the response in <span class="inkkey">black</span>. '

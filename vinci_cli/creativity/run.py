@@ -26,6 +26,7 @@ import vinci_cli  # the package itself, for __version__
 from vinci_cli import fileio, folders, limits
 from vinci_cli.creativity import report as report_mod
 from vinci_cli.creativity.bank import BATCH_SIZE, ClassBank, conditional_nll, step_nlls_many
+from vinci_cli.creativity.judge import BankJudge, Judge
 from vinci_cli.creativity.items import FORMS, Item
 from vinci_cli.creativity.measures import (
     Closure,
@@ -77,7 +78,7 @@ class Scored(NamedTuple):
 def score_responses(
     responses: Mapping[tuple[str, str], Sequence[ArrayLike]],
     items: Mapping[str, Item],
-    bank: ClassBank,
+    judge: Judge | ClassBank,
     reference: torch.nn.Module | None,
     config: ScoringConfig,
     on_batch: Callable[[], None] | None = None,
@@ -85,15 +86,20 @@ def score_responses(
     """Classify and score every response (no population statistics yet).
 
     ``responses[(subject, item)]`` are stroke-3 drawings whose first rows are the item's
-    seed; ``bank`` a :class:`vinci_cli.creativity.bank.ClassBank`; ``reference`` a model for the
-    surprise term (None: no surprise). ``on_batch()`` is called after each batch of
-    :data:`~vinci_cli.creativity.bank.BATCH_SIZE` sketches of each pass (bank, reference).
+    seed; ``judge`` a :mod:`vinci_cli.creativity.judge` judge (a bare ClassBank is taken as
+    its :class:`BankJudge`); ``reference`` a model for the surprise term (None: no
+    surprise). ``on_batch()`` is called after each batch of
+    :data:`~vinci_cli.creativity.bank.BATCH_SIZE` sketches of each pass (judge, reference).
     """
     keys = [(s, i, k) for (s, i), rs in responses.items() for k in range(len(rs))]
     sketches = [as_stroke3(responses[(s, i)][k]) for s, i, k in keys]
     if not sketches:
         return []
-    steps = bank.steps(sketches, on_batch=on_batch)
+    if isinstance(judge, ClassBank):
+        judge = BankJudge(judge)
+    prefix_ends = [stroke_ends(s3, len(items[i].seed)) for s3, (_, i, _) in
+                   zip(sketches, keys, strict=True)]
+    verdicts = judge.verdicts(sketches, prefix_ends, on_batch=on_batch)
     ref_steps = (
         step_nlls_many([reference], sketches, on_batch=on_batch)[0]
         if reference is not None else None
@@ -103,16 +109,12 @@ def score_responses(
         item = items[i]
         s3 = sketches[j]
         n_seed = len(item.seed)
-        per_model = [steps[m][j] for m in range(len(bank))]
-        final = bank.prefix_verdicts(per_model, [len(s3)])[0]
+        final, prefixes = verdicts[j]
         geo = builds_on_seed(s3, n_seed, config)
         valid = bool(geo.ok and final.recognised)
         first = None
         if valid:
-            ends = stroke_ends(s3, n_seed)
-            for k_rows, v in zip(
-                ends, bank.prefix_verdicts(per_model, ends), strict=True
-            ):
+            for k_rows, v in zip(prefix_ends[j], prefixes, strict=True):
                 if v.recognised and v.label == final.label:
                     first = k_rows
                     break
@@ -308,7 +310,7 @@ def battery_steps(subjects: int, items: int, responses: int, reference: bool) ->
 def run_battery(
     subjects: Sequence[Subject | Responder],
     items: Sequence[Item],
-    bank: ClassBank,
+    judge: Judge | ClassBank,
     reference: tuple[str, torch.nn.Module] | None,
     out_dir: str,
     run: BatteryConfig | None = None,
@@ -326,6 +328,8 @@ def run_battery(
     """
     run = run or BatteryConfig()
     scoring = scoring or ScoringConfig()
+    if isinstance(judge, ClassBank):
+        judge = BankJudge(judge)
     out = Path(out_dir)
     folders.check(out, folders.REPORT, option="--output")  # a missing or empty folder only
     tick = on_step if callable(on_step) else (lambda _d: None)
@@ -356,12 +360,12 @@ def run_battery(
             tick(f"{s.name}: {item.name}")
     items_by_name = {i.name: i for i in items}
     scored = score_responses(
-        responses, items_by_name, bank, None if reference is None else reference[1], scoring,
+        responses, items_by_name, judge, None if reference is None else reference[1], scoring,
         on_batch=lambda: tick("scoring"),
     )
     tick("scored")
     pop = population_scores(
-        scored, [s.name for s in subjects], items, bank.names, scoring
+        scored, [s.name for s in subjects], items, judge.names, scoring
     )
     doc = {
         "format": "vinci-torrance",
@@ -370,12 +374,9 @@ def run_battery(
         "form": run.form.upper(),
         "seed": run.seed,
         "responses_per_item": run.responses,
-        "bank": {
-            "classes": list(bank.names),
-            "beta": bank.config.beta,
-            "min_margin": bank.config.min_margin,
-            "max_nll": bank.config.max_nll,
-        },
+        "judge": judge.describe(),
+        **({"bank": {k: v for k, v in judge.describe().items() if k != "judge"}}
+           if isinstance(judge, BankJudge) else {}),
         "reference_model": None if reference is None else reference[0],
         "scoring": config_dict(scoring),
         "items": [
