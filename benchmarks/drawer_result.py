@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from vinci_cli.creativity.recogniser import load_recogniser
 
+from vinci_cli.creativity.recogniser import load_recogniser
 from vinci_cli.model.classes import bind_class
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll

@@ -162,10 +162,10 @@ def register(app: typer.Typer) -> None:
         # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
         from vinci_cli import folders
         from vinci_cli.creativity import bank as classify
-        from vinci_cli.creativity.judge import BankJudge, RecogniserJudge
-        from vinci_cli.creativity.recogniser import load_recogniser
         from vinci_cli.creativity import run as battery_run
         from vinci_cli.creativity import subjects as subj
+        from vinci_cli.creativity.judge import BankJudge, RecogniserJudge
+        from vinci_cli.creativity.recogniser import load_recogniser
         from vinci_cli.errors import InputError, VinciError
         from vinci_cli.model import store
 

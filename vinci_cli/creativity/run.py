@@ -26,8 +26,8 @@ import vinci_cli  # the package itself, for __version__
 from vinci_cli import fileio, folders, limits
 from vinci_cli.creativity import report as report_mod
 from vinci_cli.creativity.bank import BATCH_SIZE, ClassBank, conditional_nll, step_nlls_many
-from vinci_cli.creativity.judge import BankJudge, Judge
 from vinci_cli.creativity.items import FORMS, Item
+from vinci_cli.creativity.judge import BankJudge, Judge
 from vinci_cli.creativity.measures import (
     Closure,
     Elaboration,
