@@ -40,7 +40,8 @@ def confusion_png(confusion: np.ndarray, rows: list[str], cols: list[str], title
     from vinci_cli.fileio import write_bytes
 
     fig, ax = plt.subplots(figsize=(10, 8.5))
-    im = ax.imshow(confusion, cmap="Blues", vmin=0, vmax=max(1, int(confusion.sum(1).max())))
+    im = ax.imshow(confusion, cmap="Blues", vmin=0,
+                   vmax=max(1, int(confusion[:, :len(rows)].sum(1).max())))
     ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=8)
     ax.set_yticks(range(len(rows)), rows, fontsize=8)
     ax.set_xlabel("recogniser's top class among the 24")

@@ -92,4 +92,4 @@ def register(app: typer.Typer) -> None:
             if as_json:
                 typer.echo(json.dumps(doc))
             else:
-                console.print(_row(doc), markup=False)
+                console.print(_row(doc), markup=False, soft_wrap=True)
