@@ -334,3 +334,16 @@ def test_training_is_seeded_and_resume_equals_uninterrupted(tmp_path: Path) -> N
 def test_quickdraw_names() -> None:
     assert rt.quickdraw_name("antyoga") == "yoga"
     assert rt.quickdraw_name("diving_board") == "diving board"
+
+
+@pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data"])
+def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
+                                             runner: CliRunner) -> None:
+    base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
+            str(tmp_path), "-o", str(tmp_path / "out")]
+    extra = {"threads0": ["--threads", "0"], "epochs0": ["--epochs", "0"], "no-data": []}[case]
+    result = runner.invoke(app, [*base, *extra])
+    assert result.exit_code == 2, result.output
+    want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz"}[case]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and want in lines[0]

@@ -56,7 +56,7 @@ def train(
 
     import torch
 
-    from vinci_cli.creativity.recogniser_train import TrainConfig, train_from_files
+    from vinci_cli.creativity import recogniser_train as rt
     from vinci_cli.device import resolve_device
     from vinci_cli.errors import InputError
 
@@ -65,13 +65,21 @@ def train(
     if epochs is not None and epochs < 1:
         raise InputError(f"--epochs must be at least 1, got {epochs}")
     torch.set_num_threads(threads)
-    config = TrainConfig(seed=seed, **({} if epochs is None else {"epochs": epochs}))
+    config = rt.TrainConfig(seed=seed, **({} if epochs is None else {"epochs": epochs}))
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
+    teachers = rt.load_teachers(data)
+    neg = rt.load_negatives(negatives, teachers.classes, config)
+    err_console.print(
+        f"{len(teachers.train.sketches)} teacher samples of {len(teachers.classes)} classes; "
+        f"{len(neg.train)} human drawings of {len(neg.split.train)} negative classes "
+        f"({len(neg.split.valid)} for validation, {len(neg.split.held_out)} held out); on "
+        f"{dev}", markup=False)
     with step_progress("train", "loss {task.fields[loss]}", tty_only=False) as progress:
         task = progress.add_task("train", total=None, loss="—")
-        rec = train_from_files(data, negatives, out, config, resume=resume, device=dev,
-                               on_progress=_callback(progress, task))
+        rec = rt.train(teachers, neg, out, config, resume=resume, device=dev,
+                       provenance=rt.provenance(data, negatives),
+                       on_progress=_callback(progress, task))
     err_console.print(
         f"recogniser of {len(rec.classes)} classes + none in {out} "
         f"({time.perf_counter() - t0:.0f} s): temperature {rec.temperature:.3f}, "

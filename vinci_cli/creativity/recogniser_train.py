@@ -508,12 +508,9 @@ def merge_labelled(sets: Sequence[LabelledSet], names: Sequence[str]) -> Labelle
     return LabelledSet(first.classes, cat("train"), cat("valid"), cat("test"))
 
 
-def train_from_files(data_paths: str | Path | Sequence[str | Path], negatives_dir: str | Path,
-                     out_dir: str | Path, config: TrainConfig | None = None,
-                     **kwargs: Any) -> Recogniser:
-    """:func:`train` on labelled ``.npz`` files of teacher samples (one or several with the
-    same classes) and a Quick, Draw! folder."""
-    config = config or TrainConfig()
+def load_teachers(data_paths: str | Path | Sequence[str | Path]) -> LabelledSet:
+    """The labelled ``.npz`` files of teacher samples (one or several with the same
+    classes), merged."""
     paths = [Path(data_paths)] if isinstance(data_paths, str | Path) else [
         Path(p) for p in data_paths]
     if not paths:
@@ -521,7 +518,22 @@ def train_from_files(data_paths: str | Path | Sequence[str | Path], negatives_di
     for p in paths:
         if not p.is_file():
             raise DataFormatError(f"--data {p}: no such file")
-    data = merge_labelled([load_labelled(p) for p in paths], [str(p) for p in paths])
+    return merge_labelled([load_labelled(p) for p in paths], [str(p) for p in paths])
+
+
+def provenance(data_paths: str | Path | Sequence[str | Path],
+               negatives_dir: str | Path) -> dict[str, Any]:
+    paths = [data_paths] if isinstance(data_paths, str | Path) else list(data_paths)
+    return {"teachers": [Path(p).name for p in paths], "negatives": Path(negatives_dir).name}
+
+
+def train_from_files(data_paths: str | Path | Sequence[str | Path], negatives_dir: str | Path,
+                     out_dir: str | Path, config: TrainConfig | None = None,
+                     **kwargs: Any) -> Recogniser:
+    """:func:`train` on labelled ``.npz`` files of teacher samples and a Quick, Draw!
+    folder."""
+    config = config or TrainConfig()
+    data = load_teachers(data_paths)
     neg = load_negatives(negatives_dir, data.classes, config)
-    prov = {"teachers": [p.name for p in paths], "negatives": Path(negatives_dir).name}
-    return train(data, neg, out_dir, config, provenance=prov, **kwargs)
+    return train(data, neg, out_dir, config, provenance=provenance(data_paths, negatives_dir),
+                 **kwargs)
