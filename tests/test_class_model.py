@@ -216,3 +216,24 @@ def test_continuation_keeps_the_seed_rows(runner, tmp_path) -> None:
         rows = np.asarray(r["strokes"], np.float32)
         assert np.allclose(rows[: len(seed)], seed, atol=1e-4)
         assert r["word"] in CLASSES
+
+
+def test_draw_a_class_to_a_plotter_file(runner, tmp_path) -> None:
+    from test_plotter import parse_gcode
+
+    from vinci_cli.cli import app
+    from vinci_cli.sketch.plotter import PAPERS, PlotStyle
+
+    spec = _saved(tmp_path)
+    out = tmp_path / "dog.gcode"
+    res = runner.invoke(app, ["draw", "--model", spec, "--class", "dog", "--seed", "2",
+                              "--max-len", "30", "-o", str(out), "--paper", "A5"])
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    assert "paper A5" in text
+    lines, _ = parse_gcode(text, PlotStyle().pen)
+    width, height = PAPERS["A5"]
+    margin = PlotStyle().margin
+    for line in lines:
+        assert (line[:, 0] >= margin - 1e-6).all() and (line[:, 0] <= width - margin + 1e-6).all()
+        assert (line[:, 1] >= margin - 1e-6).all() and (line[:, 1] <= height - margin + 1e-6).all()
