@@ -94,12 +94,21 @@ def test_continue_appends_vinci_rows_reproducibly(client):
     assert got["strokes"][-1][2] == 1  # Vinci's turn ends with the pen up
     d = client.get(f"/api/sessions/{sid}").json()
     assert d["by"] == ["person"] * 4 + ["vinci"] * len(got["strokes"])
-    assert d["source"][-1] == "default@0.5 seed=3" and got["seed"] == 3
+    assert d["source"][-1] == f"default:{got['class']}@0.5 seed=3" and got["seed"] == 3
     # same drawing, same seed → same rows
     other = new(client)
     client.post(f"/api/sessions/{other}/strokes", json={"strokes": STROKE})
     again = client.post(f"/api/sessions/{other}/continue", json={"max_rows": 12, "seed": 3})
     assert again.json()["strokes"] == got["strokes"]
+
+
+@needs_default
+def test_continue_draws_the_asked_class(client):
+    sid = new(client)
+    r = client.post(f"/api/sessions/{sid}/continue",
+                    json={"class": "sheep", "max_rows": 10, "seed": 1})
+    assert r.status_code == 200, r.text
+    assert r.json()["class"] == "sheep" and r.json()["source"] == "default:sheep@0.5 seed=1"
 
 
 @needs_default

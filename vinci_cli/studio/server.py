@@ -203,8 +203,10 @@ class Models:
             return self._loaded[name]
 
 
-def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray:
-    """Vinci's new rows after ``strokes`` (runs in a worker thread)."""
+def _continue(models: Models, strokes: np.ndarray, body: Continue
+              ) -> tuple[np.ndarray, str | None]:
+    """Vinci's new rows after ``strokes`` and the class drawn, if the model has classes
+    (runs in a worker thread)."""
     model = models.get(body.model)
     classes = model.config.classes
     if body.class_ is not None and not classes:
@@ -230,7 +232,7 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue) -> np.ndarray
     if len(new):
         new[:, 2] = (new[:, 2] > 0.5).astype(np.float32)
         new[-1, 2] = 1.0  # Vinci's turn ends with its pen lifted
-    return new
+    return new, (classes[labels[0]] if labels else None)
 
 
 class _Guard:
@@ -440,12 +442,14 @@ def create_app(db: str | Path, token: str | None = None,
             d = await asyncio.to_thread(st.drawing, sid)
             if body.seed is None:  # every turn is seeded: a fresh seed, stored with the rows
                 body = body.model_copy(update={"seed": secrets.randbelow(2**31)})
-            new = await asyncio.to_thread(_continue, app.state.models, d.strokes, body)
-            source = f"{body.model}@{body.temperature:g} seed={body.seed}"
+            new, drawn = await asyncio.to_thread(_continue, app.state.models, d.strokes, body)
+            model = body.model if drawn is None else f"{body.model}:{drawn}"
+            source = f"{model}@{body.temperature:g} seed={body.seed}"
             n = d.session.rows
             if len(new):
                 n = await asyncio.to_thread(st.append, sid, new, "vinci", source)
-        return {"strokes": new.tolist(), "rows": n, "source": source, "seed": body.seed}
+        return {"strokes": new.tolist(), "rows": n, "source": source, "seed": body.seed,
+                "class": drawn}
 
     @app.get("/api/sessions/{sid}/export.{fmt}")
     async def export(sid: str, fmt: str, paper: str = "A4", pen: str = "z") -> Response:
