@@ -26,7 +26,7 @@ from vinci_cli.creativity.recogniser import (
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
-from vinci_cli.sketch.strokes import polylines_to_stroke3
+from vinci_cli.sketch.strokes import polylines_to_stroke3, quickdraw_style
 from vinci_cli.sketch.thumbnail import RasterSpec, rasterise
 
 TINY_NET = NetConfig(size=32, channels=(4, 4, 8, 8), hidden=8)
@@ -78,7 +78,33 @@ def test_raster_of_a_dot_and_of_nothing() -> None:
     assert rasterise(np.zeros((0, 3), np.float32)).sum() == 0
 
 
+def test_quickdraw_style_raster_matches_the_converted_sketch() -> None:
+    rng = make_rng(3)
+    raw = polylines_to_stroke3([np.cumsum(rng.normal(0, 9, (80, 2)), axis=0) + 400,
+                                np.cumsum(rng.normal(0, 9, (40, 2)), axis=0)])
+    styled = RasterSpec(size=64, style="quickdraw")
+    img = rasterise(raw, styled)
+    assert np.array_equal(img, rasterise(quickdraw_style(raw), RasterSpec(size=64)))
+    assert not np.array_equal(img, rasterise(raw, RasterSpec(size=64)))  # RDP changed it
+    with pytest.raises(ValueError, match="style"):
+        RasterSpec(style="fancy")
+    with pytest.raises(InputError, match="style"):
+        NetConfig(style="fancy")
+
+
 # ----------------------------------------------------------------------------- files
+
+
+def test_style_is_saved_and_old_configs_read_as_none(tmp_path: Path, tiny_dir: Path) -> None:
+    net = RecogniserNet(NetConfig(**{**TINY_NET.__dict__, "style": "quickdraw"}), 4)
+    init_weights(net, torch_generator(0))
+    rec = Recogniser.load(Recogniser(net, CLASSES).save(tmp_path / "styled"))
+    assert rec.config.style == "quickdraw" and rec.config.raster.style == "quickdraw"
+    cfg_path = tiny_dir / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    del cfg["network"]["style"]  # a config written before the field
+    cfg_path.write_text(json.dumps(cfg))
+    assert Recogniser.load(tiny_dir).config.style == "none"
 
 
 def test_save_load_round_trip(tiny_dir: Path) -> None:
@@ -336,14 +362,32 @@ def test_quickdraw_names() -> None:
     assert rt.quickdraw_name("diving_board") == "diving board"
 
 
-@pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data"])
+@pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
             str(tmp_path), "-o", str(tmp_path / "out")]
-    extra = {"threads0": ["--threads", "0"], "epochs0": ["--epochs", "0"], "no-data": []}[case]
+    extra = {"threads0": ["--threads", "0"], "epochs0": ["--epochs", "0"], "no-data": [],
+             "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
-    want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz"}[case]
+    want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
+            "style": "--style", "none-weight": "--none-weight"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
+
+
+def test_training_in_quickdraw_style_with_a_none_weight(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    base = _toy_config()
+    config = rt.TrainConfig(**{**base.__dict__, "none_weight": 0.5,
+                               "net": NetConfig(**{**TINY_NET.__dict__, "style": "quickdraw"})})
+    rec = rt.train(data, neg, tmp_path / "s", config)
+    plain = rt.train(data, neg, tmp_path / "p", base)
+    assert not all(torch.equal(a, b) for a, b in zip(
+        rec.net.state_dict().values(), plain.net.state_dict().values(), strict=True))
+    loaded = Recogniser.load(tmp_path / "s")
+    assert loaded.config.style == "quickdraw"
+    assert loaded.metadata["training"]["config"]["none_weight"] == 0.5
+    with pytest.raises(InputError, match="none_weight"):
+        rt.TrainConfig(none_weight=0)

@@ -45,6 +45,12 @@ def train(
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs. [default: 9]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
+    style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
+                                       "(training and use) in Quick, Draw!'s simplified "
+                                       "style before rasterising; 'none' draws it as given."
+                                       )] = "none",
+    none_weight: Annotated[float, typer.Option(help="Loss weight of 'none' (the classes "
+                                               "weigh 1).")] = 1.0,
     threads: Annotated[int, typer.Option(help="Torch CPU threads.")] = 1,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the checkpoint in -o "
                                          "(same options).")] = False,
@@ -64,8 +70,17 @@ def train(
         raise InputError(f"--threads must be at least 1, got {threads}")
     if epochs is not None and epochs < 1:
         raise InputError(f"--epochs must be at least 1, got {epochs}")
+    if not none_weight > 0:
+        raise InputError(f"--none-weight must be a positive number, got {none_weight}")
     torch.set_num_threads(threads)
-    config = rt.TrainConfig(seed=seed, **({} if epochs is None else {"epochs": epochs}))
+    from vinci_cli.creativity.recogniser import NetConfig
+
+    try:
+        net = NetConfig(style=style)
+    except InputError as exc:
+        raise InputError(f"--style: {exc}") from None
+    config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
+                            **({} if epochs is None else {"epochs": epochs}))
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers = rt.load_teachers(data)

@@ -29,7 +29,7 @@ from torch import nn
 
 from vinci_cli import fileio, limits
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
-from vinci_cli.sketch.thumbnail import RasterSpec, rasterise_many
+from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_many
 
 FORMAT_NAME = "vinci-recogniser"
 FORMAT_VERSION = 1
@@ -60,6 +60,10 @@ class NetConfig:
     """Units of the fully connected layer before the logits."""
     dropout: float = 0.2
     """Dropout before the last layer while training (0: none)."""
+    style: str = "none"
+    """The input style (:class:`~vinci_cli.sketch.thumbnail.RasterSpec`): ``"quickdraw"``
+    puts every sketch, in training and in use, in Quick, Draw!'s simplified style before
+    rasterising; configs written before this field read as ``"none"``."""
 
     def __post_init__(self) -> None:
         if self.size < 16 or self.size % 16:
@@ -70,10 +74,13 @@ class NetConfig:
             raise InputError(f"hidden must be >= 1, got {self.hidden}")
         if not 0.0 <= self.dropout < 1.0:
             raise InputError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.style not in STYLES:
+            raise InputError(f"style must be one of {', '.join(STYLES)}, got {self.style!r}")
 
     @property
     def raster(self) -> RasterSpec:
-        return RasterSpec(size=self.size, margin=self.margin, line_width=self.line_width)
+        return RasterSpec(size=self.size, margin=self.margin, line_width=self.line_width,
+                          style=self.style)
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> NetConfig:

@@ -113,6 +113,9 @@ class TrainConfig:
     """Negative classes used only for validation (temperature and threshold)."""
     valid_extra: int = 300
     """Scribbles and partial drawings each in the validation split."""
+    none_weight: float = 1.0
+    """Weight of the "none" class in the training loss (the classes weigh 1); below 1 makes
+    "none" a less easy answer."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
@@ -127,6 +130,8 @@ class TrainConfig:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise InputError(f"lr must be a positive number, got {self.lr}")
+        if not (math.isfinite(self.none_weight) and self.none_weight > 0):
+            raise InputError(f"none_weight must be a positive number, got {self.none_weight}")
 
     def to_json(self) -> dict[str, Any]:
         doc = asdict(self)
@@ -426,6 +431,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         xv, yv, kv = _validation(data, negatives, config)
         items = _Items(data.train.sketches, negatives.train, config)
         bs = config.batch_size
+        weight = torch.ones(n_cls + 1, device=dev)
+        weight[n_cls] = config.none_weight
         for epoch in range(start, config.epochs):
             t0 = time.perf_counter()
             rng = make_rng(derive_seed(config.seed, _EPOCH, epoch))
@@ -441,7 +448,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 x = np.stack([items.raster(k, i, rng, True) for k, i, _ in part])
                 y = torch.tensor([c for *_, c in part], device=dev)
                 loss = torch.nn.functional.cross_entropy(
-                    net(torch.from_numpy(x[:, None]).to(dev), gen), y)
+                    net(torch.from_numpy(x[:, None]).to(dev), gen), y,
+                    weight=None if config.none_weight == 1.0 else weight)
                 if not torch.isfinite(loss):
                     raise TrainingError(f"epoch {epoch + 1}, batch {b + 1}: the loss is {loss}")
                 opt.zero_grad(set_to_none=True)

@@ -20,6 +20,7 @@ Every function here is pure: inputs are never mutated and a new array is returne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -200,15 +201,6 @@ def clip_offsets(strokes: ArrayLike, max_offset: float) -> FloatArray:
     return out
 
 
-def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of each of ``points`` ``(k, 2)`` to the segment from ``a`` to ``b``."""
-    ab = b - a
-    denom = float(ab @ ab)
-    t = np.zeros(len(points)) if denom == 0 else np.clip((points - a) @ ab / denom, 0.0, 1.0)
-    nearest = a + t[:, None] * ab
-    return np.hypot(points[:, 0] - nearest[:, 0], points[:, 1] - nearest[:, 1])
-
-
 def rdp(points: ArrayLike, epsilon: float) -> FloatArray:
     """Ramer–Douglas–Peucker simplification of one absolute polyline ``(k, 2)``.
 
@@ -221,22 +213,32 @@ def rdp(points: ArrayLike, epsilon: float) -> FloatArray:
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) < 3:
         return pts.astype(np.float32)
-    keep = np.zeros(len(pts), dtype=bool)
+    # plain Python floats: ~5x faster than numpy calls on the short runs of a drawing; the
+    # distance is to the chord segment (t clipped to [0, 1]); the first farthest point wins
+    xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+    keep = [False] * len(xs)
     keep[0] = keep[-1] = True
-    stack = [(0, len(pts) - 1)]
+    stack = [(0, len(xs) - 1)]
     while stack:
         lo, hi = stack.pop()
         if hi - lo < 2:
             continue
-        a, b = pts[lo], pts[hi]
-        seg = pts[lo + 1 : hi]
-        dist = _segment_distance(seg, a, b)
-        i = int(np.argmax(dist))
-        if dist[i] > epsilon:
-            mid = lo + 1 + i
-            keep[mid] = True
-            stack.extend([(lo, mid), (mid, hi)])
-    return pts[keep].astype(np.float32)
+        ax, ay = xs[lo], ys[lo]
+        abx, aby = xs[hi] - ax, ys[hi] - ay
+        denom = abx * abx + aby * aby
+        best, at = -1.0, lo + 1
+        for j in range(lo + 1, hi):
+            if denom == 0:
+                d = math.hypot(xs[j] - ax, ys[j] - ay)
+            else:
+                t = min(1.0, max(0.0, ((xs[j] - ax) * abx + (ys[j] - ay) * aby) / denom))
+                d = math.hypot(xs[j] - (ax + t * abx), ys[j] - (ay + t * aby))
+            if d > best:
+                best, at = d, j
+        if best > epsilon:
+            keep[at] = True
+            stack.extend([(lo, at), (at, hi)])
+    return pts[np.array(keep)].astype(np.float32)
 
 
 def simplify(strokes: ArrayLike, epsilon: float) -> FloatArray:
@@ -245,15 +247,16 @@ def simplify(strokes: ArrayLike, epsilon: float) -> FloatArray:
     return polylines_to_stroke3([rdp(line, epsilon) for line in lines])
 
 
-def quickdraw_style(strokes: ArrayLike, side: float = 255.0, epsilon: float = 2.0) -> FloatArray:
-    """A sketch as Quick, Draw!'s *simplified* files hold drawings: aligned to the top-left,
-    scaled so the longer side is ``side`` (255), points rounded to integers, every stroke
-    RDP-simplified with ``epsilon`` (2.0). The first row moves from the origin to the first
-    point, as in a drawing read from ``.ndjson``."""
-    lines = stroke3_to_polylines(strokes)
+def quickdraw_lines(polylines: Sequence[ArrayLike], side: float = 255.0,
+                    epsilon: float = 2.0) -> list[FloatArray]:
+    """Absolute polylines as Quick, Draw!'s *simplified* files hold drawings (see
+    :func:`quickdraw_style`): aligned to the top-left, the longer side scaled to ``side``,
+    points rounded to integers, repeated points dropped, each polyline RDP-simplified."""
+    lines = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polylines]
+    lines = [p for p in lines if len(p)]
     if not lines:
-        return np.zeros((0, 3), dtype=np.float32)
-    points = np.concatenate(lines).astype(np.float64)
+        return []
+    points = np.concatenate(lines)
     low = points.min(axis=0)
     extent = float((points.max(axis=0) - low).max())
     scale = side / extent if extent > 0 else 1.0
@@ -262,6 +265,17 @@ def quickdraw_style(strokes: ArrayLike, side: float = 255.0, epsilon: float = 2.
         pts = np.round((line - low) * scale)
         keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]  # drop repeated points
         out.append(rdp(pts[keep], epsilon))
+    return out
+
+
+def quickdraw_style(strokes: ArrayLike, side: float = 255.0, epsilon: float = 2.0) -> FloatArray:
+    """A sketch as Quick, Draw!'s *simplified* files hold drawings: aligned to the top-left,
+    scaled so the longer side is ``side`` (255), points rounded to integers, every stroke
+    RDP-simplified with ``epsilon`` (2.0). The first row moves from the origin to the first
+    point, as in a drawing read from ``.ndjson``."""
+    out = quickdraw_lines(stroke3_to_polylines(strokes), side, epsilon)
+    if not out:
+        return np.zeros((0, 3), dtype=np.float32)
     return polylines_to_stroke3(out)
 
 

@@ -18,9 +18,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageDraw
 
-from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
+from vinci_cli.sketch.strokes import as_stroke3, quickdraw_lines, stroke3_to_polylines
 
 FloatArray = NDArray[np.float32]
+STYLES = ("none", "quickdraw")
+"""The input styles of :class:`RasterSpec`."""
 
 
 @dataclass(frozen=True)
@@ -35,8 +37,14 @@ class RasterSpec:
     """Width of the drawn lines in raster pixels."""
     supersample: int = 2
     """Drawn at this many times the size, then box-downsampled (anti-aliasing)."""
+    style: str = "none"
+    """``"quickdraw"``: every sketch is first put in Quick, Draw!'s simplified style
+    (:func:`vinci_cli.sketch.strokes.quickdraw_lines`: 255 px, integer points, RDP ε = 2), so
+    sketches of any source and scale reach the raster alike; ``"none"``: drawn as given."""
 
     def __post_init__(self) -> None:
+        if self.style not in STYLES:
+            raise ValueError(f"style must be one of {', '.join(STYLES)}, got {self.style!r}")
         if self.size < 8:
             raise ValueError(f"size must be >= 8, got {self.size}")
         if not 0 <= self.margin < self.size / 2 - 1:
@@ -73,6 +81,8 @@ def rasterise_polylines(
     k = spec.supersample
     big = spec.size * k
     canvas = Image.new("L", (big, big), 0)
+    if spec.style == "quickdraw":
+        polylines = quickdraw_lines(polylines)
     lines = fit_polylines(polylines, big, spec.margin * k)
     if lines:
         draw = ImageDraw.Draw(canvas)
