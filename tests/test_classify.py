@@ -19,6 +19,24 @@ CLASSES = ("sheep", "bird", "rabbit", "dog")
 # ----------------------------------------------------------------------------- pure maths
 
 
+def test_mixture_conditional_nll_is_bayes_over_the_classes() -> None:
+    a = C.StepNLL(np.array([1.0, 2.0, 3.0]), np.array([9.0, 9.0, 9.0, 0.5]))
+    b = C.StepNLL(np.array([4.0, 0.5, 0.5]), np.array([9.0, 9.0, 9.0, 1.0]))
+    assert C.mixture_conditional_nll([a], 1) == pytest.approx(C.conditional_nll(a, 1))
+    # p(cont | seed) = sum_c p(seed|c) p(cont|seed,c) / sum_c p(seed|c), seed = row 0.
+    seed = np.array([math.exp(-1.0), math.exp(-4.0)])
+    cont = np.array([math.exp(-(2.0 + 3.0 + 0.5)), math.exp(-(0.5 + 0.5 + 1.0))])
+    want = -math.log((seed * cont).sum() / seed.sum()) / 3
+    assert C.mixture_conditional_nll([a, b], 1) == pytest.approx(want)
+    # Between the two classes' own figures, and nearer the class that explains the seed.
+    mix = C.mixture_conditional_nll([a, b], 1)
+    assert C.conditional_nll(b, 1) < mix < C.conditional_nll(a, 1)
+    assert abs(mix - C.conditional_nll(a, 1)) < abs(mix - C.conditional_nll(b, 1))
+    with pytest.raises(ValueError):
+        C.mixture_conditional_nll([a, b], 4)
+
+
+
 def test_prefix_conditional_and_all_prefix_nll() -> None:
     steps = C.StepNLL(np.array([1.0, 2.0, 3.0]), np.array([10.0, 20.0, 30.0, 0.5]))
     assert C.prefix_nll(steps) == pytest.approx((6.0 + 0.5) / 4)

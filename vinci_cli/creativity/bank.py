@@ -115,6 +115,26 @@ def conditional_nll(steps: StepNLL, n_seed: int) -> float:
     return float((steps.row[n_seed:].sum() + steps.end[n]) / (n - n_seed + 1))
 
 
+def mixture_conditional_nll(steps: Sequence[StepNLL], n_seed: int) -> float:
+    """:func:`conditional_nll` under the uniform mixture of several models (the classes of a
+    class-conditional model): ``p(x) = (1/C) Σ_c p(x | c)``, so the continuation given the
+    seed weighs each class by how well it explains the seed (Bayes' rule):
+    ``[log Σ_c p(seed | c) − log Σ_c p(x | c)] / (n − n_seed + 1)``."""
+    if len(steps) == 1:
+        return conditional_nll(steps[0], n_seed)
+    n = len(steps[0].row)
+    if not 0 <= n_seed <= n:
+        raise ValueError(f"n_seed must be in [0, {n}], got {n_seed}")
+    full = np.array([s.row.sum() + s.end[n] for s in steps])
+    seed = np.array([s.row[:n_seed].sum() for s in steps])
+    return float((_logsumexp(-seed) - _logsumexp(-full)) / (n - n_seed + 1))
+
+
+def _logsumexp(a: NDArray[np.float64]) -> float:
+    top = float(a.max())
+    return top + math.log(float(np.exp(a - top).sum()))
+
+
 def probabilities(nll: ArrayLike, beta: float) -> NDArray[np.float64]:
     """Softmax of ``−β · nll`` over axis 0 (classes); works for ``(K,)`` or ``(K, n)``."""
     a = -float(beta) * np.asarray(nll, dtype=np.float64)

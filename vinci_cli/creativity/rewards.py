@@ -21,6 +21,7 @@ from vinci_cli.creativity import measures
 from vinci_cli.creativity.items import find_item
 from vinci_cli.errors import InputError
 from vinci_cli.model import store
+from vinci_cli.model.classes import all_classes, choose_labels, has_classes
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import torch_generator
 from vinci_cli.sketch.strokes import as_stroke3, concat
@@ -99,13 +100,34 @@ def _reference(spec: str) -> Any:
     return store.load_model(spec)
 
 
+@lru_cache(maxsize=8)
+def _reference_models(spec: str) -> tuple[Any, ...]:
+    """The models whose uniform mixture is the reference density: a class-conditional
+    model's classes (bound one by one), else the model itself."""
+    model = _reference(spec)
+    return tuple(all_classes(model)) if has_classes(model) else (model,)
+
+
+def _reference_sample(spec: str, n: int, temperature: float, seed: int,
+                      seed_strokes: Any = None) -> list[np.ndarray]:
+    """``n`` drawings of the reference model (a class model: classes drawn at random on a
+    blank page, the best-fitting class after a seed, as ``vinci draw`` chooses them)."""
+    model = _reference(spec)
+    labels = None
+    if has_classes(model):
+        blank = np.zeros((0, 3), dtype=np.float32) if seed_strokes is None else seed_strokes
+        labels = choose_labels(model, as_stroke3(blank), n, np.random.default_rng(seed))
+    return sample(model, n, seed_strokes=seed_strokes, temperature=temperature,
+                  labels=labels, generator=torch_generator(seed))
+
+
 @lru_cache(maxsize=32)
 def _reference_norms(spec: str, samples: int, seed: int) -> tuple[float, float]:
     """Mean and std of the reference model's per-step NLL on its own samples (τ = 1)."""
-    model = _reference(spec)
-    drawn = sample(model, samples, temperature=1.0, generator=torch_generator(seed))
-    nll = classify.step_nlls(model, drawn)
-    vals = np.array([classify.prefix_nll(s) for s in nll])
+    drawn = _reference_sample(spec, samples, 1.0, seed)
+    steps = classify.step_nlls_many(list(_reference_models(spec)), drawn)
+    vals = np.array([classify.mixture_conditional_nll([m[j] for m in steps], 0)
+                     for j in range(len(drawn))])
     vals = vals[np.isfinite(vals)]
     return float(vals.mean()), float(vals.std())
 
@@ -138,16 +160,15 @@ class _Surprise:
     """The reference model's per-step NLL of the rows after the seed, incrementally."""
 
     def __init__(self, reference: str, spread: float, norm_samples: int) -> None:
-        self.model = _reference(reference)
         self.mean, self.std = _reference_norms(reference, norm_samples, 0)
         self.spread = spread
-        self.scorer = classify.PrefixScorer([self.model])
+        self.scorer = classify.PrefixScorer(list(_reference_models(reference)))
 
     def reset(self) -> None:
         self.scorer.reset()
 
     def nll(self, s3: np.ndarray, n_seed: int) -> float:
-        return classify.conditional_nll(self.scorer.steps(s3)[0], n_seed)
+        return classify.mixture_conditional_nll(self.scorer.steps(s3), n_seed)
 
     def score(self, s3: np.ndarray, n_seed: int) -> tuple[float, float]:
         nll = self.nll(s3, n_seed)
@@ -324,9 +345,8 @@ class Torrance:
         self.item = find_item(item)
         self.cfg = measures.ScoringConfig()
         self.bank = _bank(bank, beta, min_margin, max_nll)
-        self.reference = _reference(reference)
         self.recogniser = _Recogniser(self.bank)
-        self.surprise = classify.PrefixScorer([self.reference])
+        self.surprise = classify.PrefixScorer(list(_reference_models(reference)))
         self.shares, self.norms = _population(
             item, reference, bank, beta, min_margin, max_nll, population, temperature, seed
         )
@@ -345,7 +365,7 @@ class Torrance:
             # item's figure, so that the test can still be the reward.
             s3, n_seed = concat(self.item.seed, s3), len(self.item.seed)
         steps = self.recogniser.steps(s3)
-        ref_steps = self.surprise.steps(s3)[0]
+        ref_steps = self.surprise.steps(s3)
         m = _response_row(self.item, s3, n_seed, steps, ref_steps, self.bank, self.cfg,
                           self.shares)
         if m["surprise"] is None:
@@ -378,7 +398,7 @@ def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict
         if item.gap is not None else None
     )
     orig = measures.originality_points(shares.get(final.label, 0.0), cfg) if valid else 0
-    surprise = classify.conditional_nll(ref_steps, n_seed) if valid else None
+    surprise = classify.mixture_conditional_nll(ref_steps, n_seed) if valid else None
     return measures.response_measures(valid, True, orig, surprise, elab.strokes, closure)
 
 
@@ -388,13 +408,12 @@ def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, t
     """Class shares and norms of ``n`` responses the reference model draws on the item."""
     item = find_item(item_name)
     bank = _bank(bank_spec, beta, min_margin, max_nll)
-    model = _reference(reference)
     cfg = measures.ScoringConfig()
-    drawn = sample(model, n, seed_strokes=item.seed, temperature=temperature,
-                   generator=torch_generator(seed))
+    drawn = _reference_sample(reference, n, temperature, seed, seed_strokes=item.seed)
     drawn = [as_stroke3(d) for d in drawn]
     steps = bank.steps(drawn)
-    ref_steps = classify.step_nlls(model, drawn)
+    per_model = classify.step_nlls_many(list(_reference_models(reference)), drawn)
+    ref_steps = [[m[j] for m in per_model] for j in range(len(drawn))]
     labels = []
     for j, d in enumerate(drawn):
         v = bank.prefix_verdicts([s[j] for s in steps], [len(d)])[0]

@@ -25,7 +25,12 @@ from numpy.typing import ArrayLike, NDArray
 import vinci_cli  # the package itself, for __version__
 from vinci_cli import fileio, folders, limits
 from vinci_cli.creativity import report as report_mod
-from vinci_cli.creativity.bank import BATCH_SIZE, ClassBank, conditional_nll, step_nlls_many
+from vinci_cli.creativity.bank import (
+    BATCH_SIZE,
+    ClassBank,
+    mixture_conditional_nll,
+    step_nlls_many,
+)
 from vinci_cli.creativity.items import FORMS, Item
 from vinci_cli.creativity.judge import BankJudge, Judge
 from vinci_cli.creativity.measures import (
@@ -49,6 +54,7 @@ from vinci_cli.creativity.measures import (
 )
 from vinci_cli.creativity.subjects import Responder, Subject, unique_names
 from vinci_cli.errors import InputError
+from vinci_cli.model.classes import all_classes, has_classes
 from vinci_cli.seeding import derive_seed
 from vinci_cli.sketch.formats import SketchRecord
 from vinci_cli.sketch.render import write_sketches
@@ -100,10 +106,11 @@ def score_responses(
     prefix_ends = [stroke_ends(s3, len(items[i].seed)) for s3, (_, i, _) in
                    zip(sketches, keys, strict=True)]
     verdicts = judge.verdicts(sketches, prefix_ends, on_batch=on_batch)
-    ref_steps = (
-        step_nlls_many([reference], sketches, on_batch=on_batch)[0]
-        if reference is not None else None
-    )
+    # A class-conditional reference is the uniform mixture of its classes (one bound
+    # model per class); any other reference is one model.
+    refs = [] if reference is None else (
+        all_classes(reference) if has_classes(reference) else [reference])
+    ref_steps = step_nlls_many(refs, sketches, on_batch=on_batch) if refs else None
     out = []
     for j, (s, i, k) in enumerate(keys):
         item = items[i]
@@ -123,7 +130,8 @@ def score_responses(
             premature_closure(s3, n_seed, item.gap, config) if item.gap is not None else None
         )
         surprise = (
-            conditional_nll(ref_steps[j], n_seed) if ref_steps is not None and valid else None
+            mixture_conditional_nll([m[j] for m in ref_steps], n_seed)
+            if ref_steps is not None and valid else None
         )
         out.append(
             Scored(
