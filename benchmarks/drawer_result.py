@@ -102,12 +102,15 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iw-samples", type=int, default=16)
+    ap.add_argument("--classes", nargs="*", default=None, help="only these (a quick look)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     drawer = load_model(args.drawer)
     recogniser = load_recogniser()
     rows, overview, captions = [], [], []
     for k, cls in enumerate(drawer.config.classes):
+        if args.classes and cls not in args.classes:
+            continue
         student = bind_class(drawer, k)
         teacher = read_gen_json(args.teachers / f"{cls}.gen.json")
         gen = torch_generator(derive_seed(args.seed, 1, k))
