@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
+import torch
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
@@ -29,10 +30,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from vinci_cli import limits
 from vinci_cli.creativity.items import Item, battery, find_item
 from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
+from vinci_cli.creativity.recogniser import load_recogniser
 from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
-from vinci_cli.model.classes import choose_labels
+from vinci_cli.model.classes import all_classes, random_labels
 from vinci_cli.model.sampling import sample
+from vinci_cli.model.scoring import ScoringBank
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.formats import MAX_OFFSET
 from vinci_cli.sketch.plotter import make_plot_style, render_gcode, render_hpgl
@@ -43,6 +46,9 @@ MAX_BODY = 1 << 20
 """Bytes of a request body (a stroke batch of ~20,000 rows fits)."""
 CONTEXT_ROWS = 250
 """The last rows of a drawing that the model reads before it continues."""
+FIT_ROWS = 60
+"""The last rows that the likelihood fit reads when the recogniser names no class of the
+model: every class model scores every row (24 × 250 rows took ~2 s of a core, 60 ~0.4 s)."""
 DEFAULT_MAX_ROWS = 30
 TOKEN_COOKIE = "vinci_token"
 
@@ -182,6 +188,7 @@ class Models:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._loaded: dict[str, Any] = {}
+        self._extra: dict[str, Any] = {}
 
     def get(self, name: str) -> Any:
         spec: str | Path = name
@@ -201,6 +208,26 @@ class Models:
                 except VinciError as exc:
                     raise ApiError(422, "model", str(exc)) from None
             return self._loaded[name]
+
+    def class_bank(self, name: str, model: Any) -> Any:
+        """The likelihood bank of a class model's classes (bound once, float32): binding
+        24 classes and their bank at every turn cost time and left the server's memory
+        growing."""
+        with self._lock:
+            key = f"bank:{name}"
+            if key not in self._extra:
+                self._extra[key] = ScoringBank(all_classes(model), dtype=torch.float32)
+            return self._extra[key]
+
+    def recogniser(self) -> Any:
+        """The embedded recogniser (loaded once), or None where none is installed."""
+        with self._lock:
+            if "recogniser" not in self._extra:
+                try:
+                    self._extra["recogniser"] = load_recogniser()
+                except VinciError:
+                    self._extra["recogniser"] = None
+            return self._extra["recogniser"]
 
 
 def _continue(models: Models, strokes: np.ndarray, body: Continue
@@ -223,9 +250,9 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue
     rng = make_rng(body.seed)
     seed = int(rng.integers(0, 2**31 - 1))
     labels = None
-    if classes:  # the asked class, else the best fit to the drawing (random on a blank page)
+    if classes:
         labels = ([classes.index(body.class_)] if body.class_ is not None
-                  else choose_labels(model, context, 1, rng))
+                  else _fitting_class(models, body.model, model, context, rng))
     out = sample(model, 1, seed_strokes=context, temperature=body.temperature,
                  max_len=body.max_rows, labels=labels, generator=torch_generator(seed))[0]
     new = np.array(out[len(context):], dtype=np.float32).reshape(-1, 3)
@@ -233,6 +260,23 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue
         new[:, 2] = (new[:, 2] > 0.5).astype(np.float32)
         new[-1, 2] = 1.0  # Vinci's turn ends with its pen lifted
     return new, (classes[labels[0]] if labels else None)
+
+
+def _fitting_class(models: Models, name: str, model: Any, context: np.ndarray,
+                   rng: np.random.Generator) -> list[int]:
+    """No class asked: what the drawing looks like to the recogniser, when it names one of
+    the model's classes; else the best likelihood fit to the last FIT_ROWS rows; a random
+    class on a blank page."""
+    classes = model.config.classes
+    recogniser = models.recogniser() if len(context) else None
+    if recogniser is not None:
+        verdict = recogniser.classify([context])[0]
+        if verdict.recognized and verdict.label in classes:
+            return [classes.index(verdict.label)]
+    if not len(context):
+        return random_labels(model, 1, rng)
+    nll = models.class_bank(name, model).nll([context[-FIT_ROWS:]])
+    return [int(np.argmin(nll[:, 0]))]
 
 
 class _Guard:
