@@ -50,6 +50,7 @@ def test_paper_pixels_experiment_fast_twin(runner, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # 100 full episodes: 9-12 min here, past the suite's 600 s limit
 def test_paper_black_pixels_experiment_reaches_0_9_within_100_episodes(runner, tmp_path):
     # seed 3 scored >= 0.9 in each of its last 22 episodes in docs/paper-results.md (~12 min)
     # exactly as the design card types it: the reward's preset holds the experiment's settings
