@@ -260,7 +260,10 @@ def _nan_checkpoint(run: Path) -> None:
     meta = json.loads((run / "checkpoint.json").read_text())
     weights = run / meta["weights"]
     tensors = load(weights.read_bytes())
-    first = next(k for k, t in tensors.items() if t.is_floating_point())
+    # A named actor weight: the file's tensor order is a hash map's (it varies per process),
+    # and "the first floating tensor" was sometimes one the resume does not read.
+    first = min(k for k, t in tensors.items()
+                if k.startswith("actor.") and t.is_floating_point() and t.numel() > 1)
     tensors[first] = torch.full_like(tensors[first], float("nan"))
     weights.write_bytes(save(tensors))
 
