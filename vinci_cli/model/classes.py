@@ -12,6 +12,7 @@ the environment's encoder and DDPG's actor initialisation use it unchanged.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,10 +63,12 @@ def all_classes(model: SketchRNN) -> list[SketchRNN]:
     return [bind_class(model, k) for k in range(len(model.config.classes))]
 
 
-def fit_labels(model: SketchRNN, seed_strokes: np.ndarray) -> int:
+def fit_labels(model: SketchRNN, seed_strokes: np.ndarray, bank: Any = None) -> int:
     """The class whose model gives the seed the lowest per-step NLL (``vinci score``): what
-    a seed "fits best" when no class is asked for."""
-    nll = sketch_nll(all_classes(model), [np.asarray(seed_strokes, dtype=np.float32)])
+    a seed "fits best" when no class is asked for. ``bank``: a ``ScoringBank`` of
+    ``all_classes(model)`` kept by a caller that fits many drawings (the studio)."""
+    seed = [np.asarray(seed_strokes, dtype=np.float32)]
+    nll = bank.nll(seed) if bank is not None else sketch_nll(all_classes(model), seed)
     return int(np.argmin(nll[:, 0]))
 
 

@@ -33,7 +33,7 @@ from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, prematu
 from vinci_cli.creativity.recogniser import load_recogniser
 from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
-from vinci_cli.model.classes import all_classes, random_labels
+from vinci_cli.model.classes import all_classes, fit_labels, random_labels
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import ScoringBank
 from vinci_cli.seeding import make_rng, torch_generator
@@ -275,8 +275,7 @@ def _fitting_class(models: Models, name: str, model: Any, context: np.ndarray,
             return [classes.index(verdict.label)]
     if not len(context):
         return random_labels(model, 1, rng)
-    nll = models.class_bank(name, model).nll([context[-FIT_ROWS:]])
-    return [int(np.argmin(nll[:, 0]))]
+    return [fit_labels(model, context[-FIT_ROWS:], bank=models.class_bank(name, model))]
 
 
 class _Guard:
