@@ -63,6 +63,19 @@ def _r(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:+.3f}"
 
 
+def _seed_shapes(names: list[str] | None, battery: bool) -> tuple[str, ...] | None:
+    """``--seed-shape`` values, then with ``--battery`` a blank page and the battery's
+    figures as ``NAME@SIZE`` specs (written out, so config.json shows what was used)."""
+    shapes = list(names or [])
+    if battery:
+        from vinci_cli.creativity.items import SEED_SIZE
+        from vinci_cli.creativity.items import battery as battery_items
+        from vinci_cli.sketch.shapes import BLANK
+
+        shapes += [BLANK] + [f"{i.shape}@{SEED_SIZE:g}" for i in battery_items("B")]
+    return tuple(shapes) if shapes else None
+
+
 def _shape_names() -> str:
     return ", ".join(seed_shape_names())
 
@@ -95,6 +108,17 @@ def register(app: typer.Typer) -> None:
         seed_shape: Annotated[list[str] | None, typer.Option(
             "--seed-shape", metavar="NAME", help="Start episodes from this seed shape "
             f"(repeatable: round robin): {_shape_names()}.")] = None,
+        battery: Annotated[bool, typer.Option(
+            "--battery", help="Start episodes round robin from a blank page and every "
+            "figure of the Torrance battery (Form B) at the size the test draws it (adds "
+            "to --seed-shape).")] = False,
+        prior_weight: Annotated[float | None, typer.Option(
+            "--prior-weight", metavar="C", help=field_help(
+                SketchEnvConfig, "prior_weight", "Add C · log p_prior(stroke | sketch so far) "
+                "to every step's reward (Sequence Tutor's anchor; 0: off)."))] = None,
+        prior: Annotated[str | None, typer.Option(
+            "--prior", metavar="MODEL", help="The prior's drawer (default: the embedded "
+            "drawer, the mixture of its classes; MODEL:CLASS for one class).")] = None,
         max_strokes: Annotated[int | None, typer.Option(
             "--max-strokes", min=1, help=field_help(SketchEnvConfig, "max_strokes",
                                                     "Strokes per episode."))] = None,
@@ -168,6 +192,7 @@ def register(app: typer.Typer) -> None:
         """Train a DDPG sketching agent on a reward (the paper's experiments)."""
         flags = {
             "env": dict(reward=reward, max_strokes=max_strokes, max_offset=max_offset,
+                        prior_weight=prior_weight, prior=prior,
                         reward_options=parse_options(reward_opt) if reward_opt else None,
                         **(_env_options(env_opt) if env_opt else {})),
             "ddpg": dict(actor_lr=actor_lr, critic_lr=critic_lr, tau=tau, gamma=gamma,
@@ -179,7 +204,7 @@ def register(app: typer.Typer) -> None:
                           gradient_steps=gradient_steps, eval_every=eval_every,
                           actor_init=actor_init, threads=threads,
                           device=device.value if device is not None else None,
-                          seed_shapes=tuple(seed_shape) if seed_shape else None),
+                          seed_shapes=_seed_shapes(seed_shape, battery)),
         }
         notes: list[str] = []
         if trust_run and resume is None:

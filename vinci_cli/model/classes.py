@@ -17,8 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from vinci_cli.model.sampling import decoder_view
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import SketchRNN
+from vinci_cli.sketch.strokes import as_stroke3
 
 
 def has_classes(model: SketchRNN) -> bool:
@@ -31,17 +33,34 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
     cfg = model.config
     if not cfg.classes:
         raise ValueError("this model has no classes to choose from")
-    if cfg.layer_norm:
-        raise ValueError("class binding needs a plain (not layer-norm) decoder")
     index = model.label_index(label) if isinstance(label, str) else int(label)
     if not 0 <= index < len(cfg.classes):
         raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
+    emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
+    return _bind_embedding(model, emb, cfg.classes[index])
+
+
+@torch.no_grad()
+def bind_mean_class(model: SketchRNN) -> SketchRNN:
+    """The model folded at the *mean* class embedding: one decoder for "no class given",
+    which a single policy network can start from (DDPG's actor has no class input). It is
+    not the class mixture (that is a density, :func:`all_classes`); it is the decoder whose
+    class input is the centre of the classes."""
+    if not model.config.classes:
+        raise ValueError("this model has no classes to average")
+    emb = model.class_embedding.weight.mean(dim=0)  # type: ignore[union-attr]
+    return _bind_embedding(model, emb, "mean of classes")
+
+
+def _bind_embedding(model: SketchRNN, emb: torch.Tensor, name: str) -> SketchRNN:
+    cfg = model.config
+    if cfg.layer_norm:
+        raise ValueError("class binding needs a plain (not layer-norm) decoder")
     bound = SketchRNN(replace(cfg, classes=()), metadata={
-        **model.metadata, "name": cfg.classes[index], "class": cfg.classes[index],
+        **model.metadata, "name": name, "class": name,
         "class_of": model.metadata.get("name", "class-conditional model")},
         init_weights=False).to(model.device)
     src, dst = model.state_dict(), bound.state_dict()
-    emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
     n_in = 5 + cfg.z_size
     for key in dst:
         if key == "decoder.cell.weight_ih":
@@ -75,10 +94,11 @@ def fit_labels(model: SketchRNN, seed_strokes: np.ndarray, bank: Any = None) -> 
 def choose_labels(model: SketchRNN, seed_strokes: np.ndarray, n: int,
                   rng: np.random.Generator) -> list[int]:
     """Classes for ``n`` drawings with no class given: drawn at random on a blank page, the
-    best-fitting class (:func:`fit_labels`) when continuing a seed."""
+    best-fitting class (:func:`fit_labels`) of the seed as the decoder reads it
+    (:func:`~vinci_cli.model.sampling.decoder_view`) when continuing a seed."""
     if len(seed_strokes) == 0:
         return random_labels(model, n, rng)
-    return [fit_labels(model, seed_strokes)] * n
+    return [fit_labels(model, decoder_view(as_stroke3(seed_strokes)))] * n
 
 
 def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[int]:

@@ -18,7 +18,27 @@ from torch import Tensor
 
 from vinci_cli.model.mixture import split_output
 from vinci_cli.model.sketch_rnn import SketchRNN
-from vinci_cli.sketch.strokes import as_stroke3, check_finite, normalise, stroke3_to_stroke5
+from vinci_cli.sketch.strokes import (
+    as_stroke3,
+    check_finite,
+    normalise,
+    simplify,
+    stroke3_to_stroke5,
+)
+
+SEED_EPSILON = 2.0
+"""Pixels of Ramer–Douglas–Peucker tolerance applied to a seed before the decoder reads it:
+Quick, Draw!'s own simplification (its drawings, and so the teachers' and the default
+drawer's training data, have rows of ~30 px). A seed figure of densely sampled points (the
+battery's 49-row egg) otherwise looks to the decoder like a long finished drawing, and it
+ends at once: the default drawer added nothing to 6 of the battery's 11 figures at τ 0.5,
+and strokes to all 11 once the seed is simplified. The pen ends where the seed ends either
+way (RDP keeps every stroke's end points); the returned sketch keeps the seed as drawn."""
+
+
+def decoder_view(seed: np.ndarray, epsilon: float = SEED_EPSILON) -> np.ndarray:
+    """The seed as the decoder reads it (see :data:`SEED_EPSILON`); 0 keeps it as is."""
+    return simplify(seed, epsilon) if epsilon > 0 and len(seed) > 2 else seed
 
 
 def _as_seed_list(seed_strokes: Any, n: int) -> list[np.ndarray]:
@@ -92,6 +112,7 @@ def sample(
     z: Any = None,
     labels: Any = None,
     generator: torch.Generator | None = None,
+    seed_epsilon: float = SEED_EPSILON,
 ) -> list[np.ndarray]:
     """Draw ``n`` sketches at once (one decoder step for the whole batch per time step).
 
@@ -104,7 +125,8 @@ def sample(
     class-conditional ones need ``labels``, one class index per sketch (or one for all).
     ``generator`` is a CPU ``torch.Generator``: all noise of sketch ``b`` is drawn as row
     ``b`` of one uniform block, so sketch 0 of a batch equals a batch of one with the same
-    seed, on any device. Returns float32 stroke-3 arrays in pixels.
+    seed, on any device. The decoder reads each seed RDP-simplified by ``seed_epsilon``
+    pixels (:data:`SEED_EPSILON`; 0: as drawn). Returns float32 stroke-3 arrays in pixels.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
@@ -115,6 +137,7 @@ def sample(
     if max_len < 1:
         raise ValueError(f"max_len must be >= 1, got {max_len}")
     seeds = _as_seed_list(seed_strokes, n)
+    views = [decoder_view(sd, seed_epsilon) for sd in seeds]
     device = model.device
     if generator is None:
         generator = torch.Generator()
@@ -146,10 +169,10 @@ def sample(
         raise ValueError("this model has no classes; labels are not used")
     step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
 
-    seed_len = torch.tensor([len(s) for s in seeds], device=device)
+    seed_len = torch.tensor([len(s) for s in views], device=device)
     longest = int(seed_len.max())
     seed5 = torch.zeros(n, max(longest, 1), 5, device=device)
-    for b, s in enumerate(seeds):
+    for b, s in enumerate(views):
         if len(s):
             seed5[b, : len(s)] = torch.from_numpy(
                 stroke3_to_stroke5(normalise(s, cfg.scale_factor), end=False)

@@ -35,7 +35,7 @@ from vinci_cli.rewards.guard import check_stored_spec
 from vinci_cli.rewards.registry import reward_names, reward_preset
 from vinci_cli.rl.ddpg import DDPGConfig
 from vinci_cli.rl.env import SketchEnvConfig
-from vinci_cli.sketch.shapes import seed_shape
+from vinci_cli.sketch.shapes import seed_spec
 
 FORMAT_NAME = "vinci-run"
 FORMAT_VERSION = 2
@@ -54,8 +54,9 @@ class TrainConfig:
     seed: int = 0
     """Master seed: networks, noise, replay sampling and episode resets derive from it."""
     seed_shapes: tuple[str, ...] = ()
-    """Seed shapes (``vinci draw --help`` lists them) episodes start from, round robin;
-    empty: a blank page. Training on seeds is what a Torrance-style test asks of an agent."""
+    """Seed shapes (``vinci draw --help`` lists them) episodes start from, round robin, each
+    ``NAME``, ``NAME@SIZE`` (pixels across) or ``blank``; empty: a blank page. Training on
+    seeds is what a Torrance-style test asks of an agent (``vinci train --battery``)."""
     device: str = "auto"
     """``auto``, ``cpu`` or ``cuda`` for the networks."""
     threads: int | None = None
@@ -112,7 +113,7 @@ class TrainConfig:
             raise FieldError("train", "threshold", f"must be finite, got {self.threshold}")
         for name in self.seed_shapes:
             try:
-                seed_shape(name)
+                seed_spec(name)
             except InputError as exc:
                 raise FieldError("train", "seed_shapes", str(exc)) from None
 
@@ -120,7 +121,8 @@ class TrainConfig:
         """The seed drawing episode ``episode`` (0-based) starts from, or None."""
         if not self.seed_shapes:
             return None
-        return seed_shape(self.seed_shapes[episode % len(self.seed_shapes)])
+        seed = seed_spec(self.seed_shapes[episode % len(self.seed_shapes)])
+        return seed if len(seed) else None
 
 
 SECTIONS: dict[str, type] = {"env": SketchEnvConfig, "ddpg": DDPGConfig, "train": TrainConfig}

@@ -23,6 +23,7 @@ kernel and the soft update one ``_foreach_lerp_``. A hand-written backward was 1
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
@@ -32,6 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from vinci_cli.errors import FieldError, InputError, ModelFormatError, TrainingError
+from vinci_cli.model.classes import bind_mean_class
 from vinci_cli.model.lstm import lstm_update
 from vinci_cli.rl.replay import Batch
 
@@ -87,6 +89,12 @@ class DDPGConfig:
     """Pre-tanh offset magnitude that ``offset_l2`` leaves alone: the penalty is
     ``λ·mean‖max(|u| − free, 0)‖²``. 0 is a plain L2 pull towards zero offsets; e.g. 2.0
     (tanh 0.96) only guards against saturation and lets the critic alone set the offsets."""
+    anchor_weight: float = 0.0
+    """Weight of ``mean‖μ(s) − μ₀(s)‖²`` in the actor loss, μ₀ the actor as initialised
+    (frozen): the policy-side twin of the env's ``prior_weight`` (not in the paper; like
+    TD3+BC's behaviour term, Fujimoto & Gu 2021). An actor started from a drawer otherwise
+    follows the untrained critic's first gradients away from drawing within tens of
+    episodes (docs/creativity.md); 0: off."""
     grad_clip: float | None = None
     """Max gradient norm per network (None: no clipping, as in Lillicrap et al.); a guard
     for high learning rates such as the paper's."""
@@ -94,6 +102,12 @@ class DDPGConfig:
     """Initial bias of the actor's pen-end logit: with an untrained actor the episode-ending
     pen value would win a third of the time; this makes the start policy draw full episodes
     while leaving ending learnable."""
+    actor: str = "decoder"
+    """``decoder`` (the paper's): one Sketch-RNN decoder step whose state starts from the
+    observed latent z. ``head``: the decoder's MDN head on the observed decoder state (the
+    env's ``encoder="drawer"``) plus a residual layer that starts at zero, so that an
+    actor initialised from a drawer *is* that drawer's greedy next stroke; the paper's
+    actor, initialised the same way, repeats one stroke (docs/creativity.md)."""
     offset_scale: float = 1.0
     """Actor offset = tanh(offset_scale · μ). With ``actor_init`` it becomes the model's
     scale_factor / max_offset so small strokes match the pretrained decoder's pixels."""
@@ -107,9 +121,11 @@ class DDPGConfig:
             raise FieldError("ddpg", "gamma", f"must be in [0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
             raise FieldError("ddpg", "tau", f"must be in (0, 1], got {self.tau}")
+        if self.actor not in ("decoder", "head"):
+            raise FieldError("ddpg", "actor", f"must be decoder or head, got {self.actor!r}")
         if self.noise not in ("ou", "gaussian"):
             raise FieldError("ddpg", "noise", f"unknown noise {self.noise!r} (use ou or gaussian)")
-        for name in ("offset_l2", "offset_l2_free", "noise_sigma", "noise_offset_sigma",
+        for name in ("offset_l2", "offset_l2_free", "anchor_weight", "noise_sigma", "noise_offset_sigma",
                      "noise_final_sigma", "actor_weight_decay", "critic_weight_decay"):
             value = getattr(self, name)
             if value is not None and value < 0:
@@ -186,11 +202,52 @@ class Actor(nn.Module):
         penalises)."""
         z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
         out = torch.addmm(self.b_out, self.cell(z, torch.cat((prev, z), dim=1)), self.w_out)
-        m = self.num_mixture
-        j = out[:, 3 : 3 + m].argmax(dim=1)
-        mu = out[:, 3 + m :].view(-1, 2, m).gather(2, j.view(-1, 1, 1).expand(-1, 2, 1))
-        u = self.offset_scale * mu.squeeze(2)
-        return torch.cat((torch.tanh(u), 2.0 * torch.softmax(out[:, :3], 1) - 1.0), 1), u
+        return _greedy_stroke(out, self.num_mixture, self.offset_scale)
+
+
+def _greedy_stroke(out: Tensor, m: int, offset_scale: Tensor) -> tuple[Tensor, Tensor]:
+    """A deterministic stroke from MDN rows ``[pen (3) | π (M) | μx (M) | μy (M)]``: the
+    means of the most probable component, squashed (``tanh(k·μ)``), and the pen
+    probabilities mapped to [-1, 1]; also the pre-tanh offsets ``u = k·μ``."""
+    j = out[:, 3 : 3 + m].argmax(dim=1)
+    mu = out[:, 3 + m :].view(-1, 2, m).gather(2, j.view(-1, 1, 1).expand(-1, 2, 1))
+    u = offset_scale * mu.squeeze(2)
+    return torch.cat((torch.tanh(u), 2.0 * torch.softmax(out[:, :3], 1) - 1.0), 1), u
+
+
+class HeadActor(nn.Module):
+    """μ(s) on an observed decoder state: ``s = h ⊕ previous stroke``, the drawer decoder's
+    hidden state after reading the sketch so far (``encoder="drawer"``).
+
+    ``h' = h + W_r s`` (``W_r`` starts at zero), then the MDN head and the same
+    deterministic stroke as :class:`Actor`. Initialised from the drawer's head, the actor's
+    first policy is the drawer's greedy next stroke (Ha & Eck 2017, eq. 6's most probable
+    component) for every state; training moves the head and the residual.
+    """
+
+    def __init__(self, z_size: int, config: DDPGConfig, gen: torch.Generator) -> None:
+        super().__init__()
+        self.z_size, m, hidden = z_size, config.num_mixture, config.dec_rnn_size
+        if z_size != hidden:
+            raise InputError(f"--actor head reads a decoder state of dec_rnn_size={hidden} "
+                             f"values, the observation has {z_size} (use the env's "
+                             "encoder='drawer' with a drawer of that size)")
+        self.num_mixture = m
+        self.w_res = nn.Parameter(torch.zeros(z_size + STROKE_DIM, hidden))
+        bh = 1.0 / math.sqrt(hidden)
+        self.w_out = nn.Parameter(_uniform((hidden, 3 + 3 * m), bh, gen))
+        b = _uniform((3 + 3 * m,), bh, gen)
+        b[2] += config.pen_end_bias
+        self.b_out = nn.Parameter(b)
+        self.register_buffer("offset_scale", torch.tensor(float(config.offset_scale)))
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.act_and_preact(obs)[0]
+
+    def act_and_preact(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        h = obs[:, : self.z_size].addmm(obs, self.w_res)
+        return _greedy_stroke(torch.addmm(self.b_out, h, self.w_out), self.num_mixture,
+                              self.offset_scale)
 
 
 class Critic(nn.Module):
@@ -268,9 +325,10 @@ class DDPGAgent:
         self.config, self.obs_dim, self.device = config, obs_dim, torch.device(device)
         self.z_size = obs_dim - STROKE_DIM
         gen = torch.Generator().manual_seed(int(seed))
-        self.actor = Actor(self.z_size, config, gen)
+        actor_cls = HeadActor if config.actor == "head" else Actor
+        self.actor = actor_cls(self.z_size, config, gen)
         self.critic = Critic(self.z_size, config, gen)
-        self.actor_target = Actor(self.z_size, config, gen)
+        self.actor_target = actor_cls(self.z_size, config, gen)
         self.critic_target = Critic(self.z_size, config, gen)
         for net in self._nets().values():
             net.to(self.device)
@@ -278,6 +336,9 @@ class DDPGAgent:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_target.requires_grad_(False)
         self.critic_target.requires_grad_(False)
+        self.actor_anchor: nn.Module | None = None
+        if config.anchor_weight > 0:
+            self._set_anchor()
         self.actor_params = list(self.actor.parameters())
         self.critic_params = list(self.critic.parameters())
         self._targets = [*self.actor_target.parameters(), *self.critic_target.parameters()]
@@ -288,6 +349,9 @@ class DDPGAgent:
         self.critic_opt = torch.optim.Adam(self.critic_params, lr=config.critic_lr,
                                            weight_decay=config.critic_weight_decay, fused=fused)
         self.updates = 0
+
+    def _set_anchor(self) -> None:
+        self.actor_anchor = copy.deepcopy(self.actor).requires_grad_(False)
 
     # -- acting
     @torch.no_grad()
@@ -313,7 +377,12 @@ class DDPGAgent:
         a_pi, u = self.actor.act_and_preact(obs)
         q, q_pi = self.critic.q_pair(obs, act, a_pi)
         ex = _excess(u, cfg.offset_l2_free)
-        return torch.mean((q - y) ** 2), -q_pi.mean() + cfg.offset_l2 * (ex * ex).sum(1).mean()
+        actor_loss = -q_pi.mean() + cfg.offset_l2 * (ex * ex).sum(1).mean()
+        if self.actor_anchor is not None:
+            with torch.no_grad():
+                a0 = self.actor_anchor(obs)
+            actor_loss = actor_loss + cfg.anchor_weight * ((a_pi - a0) ** 2).sum(1).mean()
+        return torch.mean((q - y) ** 2), actor_loss
 
     def compute_gradients(self, batch: Batch) -> UpdateResult:
         """Both losses' gradients into the parameters' ``.grad`` (one backward pass)."""
@@ -394,7 +463,7 @@ class DDPGAgent:
                     if state:  # Adam keeps the tensors it is given: clones, never aliases
                         opt.state[param] = state
 
-    def _nets(self) -> dict[str, nn.Module]:
+    def _nets(self) -> dict[str, nn.Module]:  # the anchor is re-made from actor_init
         return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
                 "critic_target": self.critic_target}
 
@@ -404,14 +473,40 @@ class DDPGAgent:
 
         Raises :class:`InputError` naming the first tensor whose shape does not match.
         """
-        init_actor_from_sketch_rnn(self.actor, model, max_offset)
+        if isinstance(self.actor, HeadActor):
+            init_head_from_sketch_rnn(self.actor, model, max_offset)
+        else:
+            init_actor_from_sketch_rnn(self.actor, model, max_offset)
         self.actor_target.load_state_dict(self.actor.state_dict())
+        if self.actor_anchor is not None:
+            self._set_anchor()  # the anchor is the pretrained actor
+
+
+def init_head_from_sketch_rnn(actor: HeadActor, model: Any, max_offset: float) -> None:
+    """Copy a Sketch-RNN decoder's MDN head (rows ``pen, π, μx, μy``) into a
+    :class:`HeadActor` and set its offset squash to ``scale_factor / max_offset``. The head
+    does not depend on the class, so a class-conditional drawer needs no binding."""
+    cfg, dec = getattr(model, "config", None), getattr(model, "decoder", None)
+    if cfg is None or dec is None:
+        raise InputError("--actor-init: the model has no Sketch-RNN decoder to copy")
+    m, hidden = actor.num_mixture, actor.w_out.shape[0]
+    for key, want in (("dec_rnn_size", hidden), ("num_mixture", m)):
+        if getattr(cfg, key) != want:
+            raise InputError(f"--actor-init: the model has {key}={getattr(cfg, key)} but the "
+                             f"actor needs {key}={want} (set the matching DDPG option)")
+    n_out = 3 + 3 * m
+    with torch.no_grad():
+        actor.w_out.copy_(dec.output.weight[:n_out].t())
+        actor.b_out.copy_(dec.output.bias[:n_out])
+        actor.w_res.zero_()
+        actor.offset_scale.fill_(float(cfg.scale_factor) / float(max_offset))
 
 
 def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> None:
     """Copy a conditional Sketch-RNN decoder (``model.sketch_rnn.SketchRNN``) into ``actor``.
 
-    Copies the z → (h0, c0) projection ``decoder.init``, the LSTM kernels ``weight_ih``
+    A class-conditional model is bound at its mean class embedding
+    (:func:`~vinci_cli.model.classes.bind_mean_class`). Copies the z → (h0, c0) projection ``decoder.init``, the LSTM kernels ``weight_ih``
     (rows: stroke then z, as the actor's input) and ``weight_hh``, the bias with the model's
     forget bias folded in, and the output rows ``pen, π, μx, μy`` of the MDN layer; sets the
     offset squash to ``scale_factor / max_offset`` so the actor's offsets are the decoder's
@@ -426,8 +521,10 @@ def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> N
     if cfg.layer_norm:
         raise InputError("--actor-init: layer-norm decoders cannot be copied into the actor")
     if getattr(cfg, "classes", ()):
-        raise InputError("--actor-init: the model is class-conditional; name one class as "
-                         "MODEL:CLASS (e.g. default:sheep)")
+        # one policy for every class: the decoder at the centre of the class embeddings
+        # (MODEL:CLASS names one class instead)
+        model = bind_mean_class(model)
+        cfg, dec = model.config, model.decoder
     hidden, z_size, m = actor.cell.hidden, actor.z_size, actor.num_mixture
     for key, want in (("dec_rnn_size", hidden), ("z_size", z_size), ("num_mixture", m)):
         got = getattr(cfg, key)

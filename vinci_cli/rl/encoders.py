@@ -21,7 +21,10 @@ from numpy.typing import NDArray
 from vinci_cli._register import ENV_ID
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError
 from vinci_cli.model import store
+from vinci_cli.model.classes import bind_class, fit_labels, has_classes
 from vinci_cli.model.lstm import lstm_update
+from vinci_cli.model.sampling import decoder_view
+from vinci_cli.sketch.strokes import START_TOKEN, normalise, stroke3_to_stroke5
 
 
 class Encoder:
@@ -243,3 +246,74 @@ def load_encoder_model(model: Any) -> Any:
             f"{ENV_ID}: the encoder model {spec!r} is not available: {exc} "
             "(the env takes model=a SketchRNN or a model name, or encoder='none')"
         ) from exc
+
+
+class DrawerStateEncoder(Encoder):
+    """The drawer decoder's hidden state ``h`` after reading the sketch so far (``encoder=
+    "drawer"``): the state from which the drawer would draw the next stroke, so an actor
+    on it can start as the drawer itself (DDPG's ``actor="head"``).
+
+    VAEs are read at the prior mean ``z = 0``. A class-conditional drawer reads the sketch
+    as one class per episode, chosen at ``reset``: on a blank page drawn from ``rng`` (the
+    env's ``np_random``, seeded by ``reset(seed=...)``), after a seed the class that fits
+    the seed best (:func:`~vinci_cli.model.classes.fit_labels`). The seed is read as the
+    decoder reads seeds when it continues them (:func:`~vinci_cli.model.sampling.decoder_view`).
+    """
+
+    def __init__(self, model: Any) -> None:
+        cfg = model.config
+        if cfg.layer_norm:
+            raise InputError(f"{ENV_ID}: encoder='drawer' needs a plain (not layer-norm) "
+                             "decoder")
+        self.model = copy.deepcopy(model).to("cpu").float().eval()
+        self.model.requires_grad_(False)
+        self.z_size = int(cfg.dec_rnn_size)
+        self.scale = float(cfg.scale_factor)
+        self.rng = np.random.default_rng(0)
+        self.label: int | None = None
+        self._bound: dict[int, Any] = {}
+        self._fits: dict[bytes, int] = {}
+        self._z = torch.zeros(1, cfg.z_size) if cfg.conditional else None
+
+    def latent_bound(self) -> NDArray[np.float32]:
+        return np.ones(self.z_size, dtype=np.float32)  # h = o · tanh(c) lies in (-1, 1)
+
+    def _decoder(self, label: int | None) -> Any:
+        if label is None:
+            return self.model
+        if label not in self._bound:
+            self._bound[label] = bind_class(self.model, label)
+        return self._bound[label]
+
+    def _choose(self, seed3: NDArray[np.float32]) -> int | None:
+        if not has_classes(self.model):
+            return None
+        if not len(seed3):
+            return int(self.rng.integers(len(self.model.config.classes)))
+        key = seed3.tobytes()
+        if key not in self._fits:
+            self._fits[key] = fit_labels(self.model, seed3)
+        return self._fits[key]
+
+    @torch.no_grad()
+    def _step(self, row5: NDArray[np.float32]) -> NDArray[np.float32]:
+        x = torch.from_numpy(np.asarray(row5, dtype=np.float32).reshape(1, 5))
+        _, self._state = self._dec.step_raw(x, self._state, self._z)
+        return self._state.h[0].numpy().astype(np.float32, copy=True)
+
+    @torch.no_grad()
+    def reset(self, rows: NDArray[np.float32]) -> NDArray[np.float32]:
+        seed3 = np.asarray(rows, dtype=np.float32).reshape(-1, 5)[:, [0, 1, 3]].copy()
+        seed3[:, 0:2] *= np.float32(self.scale)
+        view = decoder_view(seed3)
+        self.label = self._choose(view)
+        self._dec = self._decoder(self.label)
+        self._state = self._dec.initial_state(self._z, 1)
+        h = self._step(np.array(START_TOKEN, dtype=np.float32))
+        if len(view):
+            for row in stroke3_to_stroke5(normalise(view, self.scale), end=False):
+                h = self._step(row)
+        return h
+
+    def push(self, row: NDArray[np.float32]) -> NDArray[np.float32]:
+        return self._step(row)

@@ -26,9 +26,13 @@ from numpy.typing import NDArray
 from vinci_cli import limits
 from vinci_cli._register import ENV_ID
 from vinci_cli.errors import FieldError, InputError
+from vinci_cli.model.prior import StrokePrior
+from vinci_cli.model.sampling import decoder_view
+from vinci_cli.model.store import load_model
 from vinci_cli.rewards.registry import Reward, load_reward
 from vinci_cli.rl.encoders import (
     BidirectionalEncoder,
+    DrawerStateEncoder,
     Encoder,
     NoEncoder,
     StreamingEncoder,
@@ -44,7 +48,7 @@ from vinci_cli.sketch.strokes import (
 )
 from vinci_cli.sketch.view import Sketch, StrokeLog
 
-EncoderMode = Literal["streaming", "bidirectional", "none"]
+EncoderMode = Literal["streaming", "bidirectional", "drawer", "none"]
 EndAction = Literal["never", "pen"]
 ObservationMode = Literal["latent", "raster"]
 RewardMode = Literal["score", "delta"]
@@ -72,8 +76,11 @@ class SketchEnvConfig:
     per step, the backward LSTM reads the newest ``stream_window`` rows then the first
     ``stream_head`` rows (exact while the sketch has at most their sum).
     ``"bidirectional"``: the paper's exact BiLSTM re-encoding of the whole history each
-    step (cost grows with the sketch). ``"none"``: no latent (observation = previous stroke
-    only; for measuring the canvas and for tests)."""
+    step (cost grows with the sketch). ``"drawer"`` (not in the paper): the drawer
+    decoder's hidden state after reading the sketch so far (``dec_rnn_size`` values; one
+    decoder step per env step), what DDPG's ``actor="head"`` reads (docs/creativity.md).
+    ``"none"``: no latent (observation = previous stroke only; for measuring the canvas
+    and for tests)."""
     stream_window: int = 32
     """Newest rows the streaming encoder's backward LSTM reads (before ``stream_head``)."""
     stream_head: int = 32
@@ -115,6 +122,19 @@ class SketchEnvConfig:
     model: str | None = None
     """The encoder's Sketch-RNN: a model-store name, a model folder or a ``.gen.json`` path;
     None = the embedded default (``SketchEnv(model=...)`` also takes a loaded model)."""
+    prior_weight: float = 0.0
+    """Weight c of the prior anchor ``c · log p_prior(stroke | strokes so far)`` added to
+    every step's reward (Jaques et al. 2017, "Sequence Tutor"; not in the Vinci paper): it
+    keeps a fine-tuned drawer near what the drawer would draw, so the reward cannot be won
+    by strokes no drawer makes (docs/creativity.md). 0: off, the paper's MDP."""
+    prior: str | None = None
+    """The prior's Sketch-RNN (store name, ``MODEL:CLASS``, folder or ``.gen.json``); None:
+    the embedded default drawer, the uniform mixture of its classes
+    (:mod:`vinci_cli.model.prior`)."""
+    prior_floor: float = -30.0
+    """Lowest log-density (nats per stroke) the anchor counts: one wild stroke costs at
+    most ``c · 30`` instead of an unbounded amount, which would swamp the critic's targets.
+    A typical stroke of the default drawer scores about −8."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_options", MappingProxyType(dict(self.reward_options)))
@@ -129,13 +149,17 @@ class SketchEnvConfig:
             ("raster_size", self.raster_size >= 8, "must be >= 8"),
             (
                 "encoder",
-                self.encoder in ("streaming", "bidirectional", "none"),
-                "must be streaming, bidirectional or none",
+                self.encoder in ("streaming", "bidirectional", "drawer", "none"),
+                "must be streaming, bidirectional, drawer or none",
             ),
             ("end_action", self.end_action in ("never", "pen"), "must be never or pen"),
             ("observation", self.observation in ("latent", "raster"), "must be latent or raster"),
             ("reward_mode", self.reward_mode in ("score", "delta"), "must be score or delta"),
             ("obs_scale", self.obs_scale is None or self.obs_scale > 0, "must be > 0"),
+            ("prior_weight", math.isfinite(self.prior_weight) and self.prior_weight >= 0,
+             "must be a finite number >= 0"),
+            ("prior_floor", math.isfinite(self.prior_floor) and self.prior_floor <= 0,
+             "must be a finite number <= 0"),
         ]
         for name, ok, what in checks:
             if not ok:
@@ -190,6 +214,8 @@ class SketchEnv(gym.Env):
     The reward plugin's score of the whole sketch after each step (``reward_mode="score"``,
     the paper's), or its change since the previous step (``"delta"``: an episode's return is
     the final score minus the starting one). ``info["score"]`` is the score in both modes.
+    With ``prior_weight`` c > 0, each step also earns ``c · max(log p_prior(stroke |
+    sketch so far), prior_floor)`` under a drawer (``info["prior_log_prob"]``).
     Rewards are found through the ``vinci.rewards`` entry points (docs/rewards.md).
 
     ## Starting State
@@ -242,7 +268,9 @@ class SketchEnv(gym.Env):
         else:
             self.model = load_encoder_model(model)
             z_size = int(self.model.config.z_size)
-            if cfg.encoder == "bidirectional":
+            if cfg.encoder == "drawer":
+                self._encoder = DrawerStateEncoder(self.model)
+            elif cfg.encoder == "bidirectional":
                 self._encoder = BidirectionalEncoder(self.model, z_size)
             else:
                 self._encoder = StreamingEncoder(
@@ -258,6 +286,9 @@ class SketchEnv(gym.Env):
         self._model_scale = float(self.model.config.scale_factor) if self.model is not None else 1.0
 
         self.reward_fn: Reward = load_reward(cfg.reward, cfg.reward_options)
+        self.prior: StrokePrior | None = None
+        if cfg.prior_weight > 0:
+            self.prior = StrokePrior(load_model(cfg.prior or "default"))
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
         if cfg.observation == "raster":
@@ -303,11 +334,17 @@ class SketchEnv(gym.Env):
         self.canvas.draw(seed_rows)
         self._log.extend(seed_rows)
         self.sketch = Sketch(self.canvas, self._log, len(seed_rows))
+        if isinstance(self._encoder, DrawerStateEncoder):
+            self._encoder.rng = self.np_random  # the episode's class on a blank page
         self._latent = self._encoder.reset(self._normalise(seed_rows))
         self._prev_obs = self._obs_row(seed_rows[-1] if len(seed_rows) else START_TOKEN)
         self._t = 0
         self._done = False
         self.reward_fn.reset()
+        if self.prior is not None:
+            # the prior reads the seed as a drawer does (simplified), so that a densely
+            # drawn figure does not look like a finished drawing to it
+            self.prior.reset(decoder_view(as_stroke3(seed_rows[:, [0, 1, 3]])))
         self._score = (float(self.reward_fn(self.sketch)) if self.config.reward_mode == "delta"
                        else None)
         return self._observation(), self._info(None)
@@ -332,10 +369,17 @@ class SketchEnv(gym.Env):
         reward = score
         if self._score is not None:  # reward_mode "delta"
             reward, self._score = score - self._score, score
+        log_prior = None
+        if self.prior is not None:
+            log_prior = (self.prior.end_log_prob() if terminated
+                         else self.prior.log_prob((dx, dy, row[3])))
+            reward += self.config.prior_weight * max(log_prior, self.config.prior_floor)
         truncated = not terminated and self._t >= self.config.max_strokes
         self._done = terminated or truncated
         info = self._info(row)
         info["score"] = score
+        if log_prior is not None:
+            info["prior_log_prob"] = log_prior
         return self._observation(), reward, terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -405,6 +449,9 @@ class SketchEnv(gym.Env):
             "n_seed": self.sketch.n_seed,
             "ink_pixels": self.canvas.ink_pixels,
         }
+        label = getattr(self._encoder, "label", None)
+        if label is not None:
+            info["class"] = self.model.config.classes[label]
         comps = self.reward_fn.components if row is not None else None
         if comps:
             info["reward_components"] = comps

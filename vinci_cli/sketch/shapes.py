@@ -293,3 +293,24 @@ def seed_shape(name: str, size: float = DEFAULT_SIZE, points: int | None = None)
     if points is not None:
         limits.check("sketch_rows", points, "seed shape points", what="points")
     return polylines_to_stroke3(_SHAPES[name][1](float(size), points))
+
+
+BLANK = "blank"
+"""The seed spec of an empty page (a training episode that starts from nothing)."""
+
+
+def seed_spec(spec: str) -> FloatArray:
+    """A seed from a spec: ``blank`` (no rows), ``NAME`` (at the default size) or
+    ``NAME@SIZE`` (``SIZE`` pixels across, e.g. ``egg@160`` as the Torrance battery draws
+    it). Raises :class:`InputError` naming the spec."""
+    if spec == BLANK:
+        return np.zeros((0, 3), dtype=np.float32)
+    name, at, size = spec.partition("@")
+    if not at:
+        return seed_shape(name)
+    try:
+        value = float(size)
+    except ValueError:
+        raise InputError(f"seed shape {spec!r}: the size after '@' must be a number of "
+                         "pixels") from None
+    return seed_shape(name, value)
