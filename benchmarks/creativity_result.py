@@ -38,6 +38,8 @@ ROWS = (
     ("surprise", "surprise (NLL/step)", "{:.3f}"),
     ("elaboration_strokes", "elaboration (strokes)", "{:.2f}"),
     ("closure", "closure (0–2)", "{:.2f}"),
+    ("added_strokes", "added pen-down strokes (mean)", "{:.2f}"),
+    ("straight_line_share", "single straight line (share)", "{:.0%}"),
     ("composite", "composite (mean z)", "{:+.3f}"),
 )
 

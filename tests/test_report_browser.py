@@ -135,7 +135,7 @@ def test_every_response_renders_and_the_table_is_there(report: Path, driver) -> 
     keys = [tr.get_attribute("data-key") for tr in table.find_elements(By.CSS_SELECTOR,
                                                                         "tbody tr")]
     for key in ("fluency", "flexibility", "originality", "elaboration_strokes", "closure",
-                "composite"):
+                "added_strokes", "straight_line_share", "composite"):
         assert key in keys
     assert driver.find_element(By.ID, "item-table").is_displayed()
     failures = driver.find_element(By.ID, "failures")

@@ -174,6 +174,77 @@ def test_elaboration_counts_what_follows_the_first_recognisable_prefix() -> None
     assert measures.added_ink(resp, n) == pytest.approx(ink_length(resp) - ink_length(seed))
 
 
+# ----------------------------------------------------------------------------- gaming checks
+
+
+def _sheep() -> np.ndarray:
+    """A sheep-like closed contour: a woolly (bumpy) body, 160 × 90 px."""
+    t = np.linspace(0, 2 * np.pi, 60)
+    r = 1 + 0.08 * np.sin(9 * t)
+    return np.column_stack([80 * r * np.cos(t), 45 * r * np.sin(t)])
+
+
+@pytest.mark.parametrize(("lines", "straight"), [
+    ([[(-60, 0), (60, 0)]], True),
+    # a freehand line: 4 px of wobble over 120 px (3 %)
+    ([np.column_stack([np.linspace(-60, 60, 40), 4 * np.sin(np.linspace(0, 9, 40))])], True),
+    ([[(-60, 0), (0, 0)], [(10, 1), (60, 2)]], True),  # a dashed line is one line
+    ([[(-60, -60), (60, 60), (-60, -60), (60, 60)]], True),  # retraced
+    ([np.column_stack([np.linspace(-60, 60, 40), 9 * np.sin(np.linspace(0, 9, 40))])], False),
+    ([[(0, 0), (100, 0), (100, 100)]], False),  # an L
+    ([np.column_stack([50 * np.cos(np.linspace(0, 6.3, 50)),
+                       50 * np.sin(np.linspace(0, 6.3, 50))])], False),  # a circle
+    ([[(0, 0), (100, 0)], [(0, 50), (100, 50)]], False),  # two parallel lines far apart
+    ([_sheep()], False),
+])
+def test_single_straight_line(lines, straight) -> None:
+    seed = find_item("construction").seed
+    resp, n = _respond(seed, *lines)
+    assert measures.single_straight_line(resp, n) is straight
+    assert measures.added_pen_strokes(resp, n) == len(lines)
+
+
+def test_gaming_checks_ignore_pen_up_moves_and_the_seed() -> None:
+    seed = find_item("construction").seed
+    line, n = _respond(seed, [(-60, 0), (60, 0)])
+    # Pen-up moves far away (one-point runs) are not ink: still one straight stroke.
+    moved = np.vstack([line, [[300, 200, 1], [-50, 400, 1]]]).astype(np.float32)
+    assert measures.single_straight_line(moved, n)
+    assert measures.added_pen_strokes(moved, n) == 1
+    # The seed alone, or only moves after it: no stroke, and no line (no ink is invalid).
+    for s3 in (seed, np.vstack([seed, [[40, 0, 1], [0, 40, 1]]]).astype(np.float32)):
+        assert measures.added_pen_strokes(s3, len(seed)) == 0
+        assert not measures.single_straight_line(s3, len(seed))
+    # Read as added ink (no seed rows), the egg itself is no line.
+    assert not measures.single_straight_line(seed, 0)
+    with pytest.raises(InputError, match="line_tolerance"):
+        measures.ScoringConfig(line_tolerance=-0.1)
+
+
+def test_added_pen_strokes_at_the_seed_boundary() -> None:
+    from vinci_cli.sketch.render import pen_runs
+
+    seed = polylines_to_stroke3([[(0, 0), (10, 0)]])
+    open_end = seed.copy()
+    open_end[-1, 2] = 0  # the seed ends with the pen down
+    tail = np.array([[50, 0, 1], [0, 30, 0], [20, 0, 1]], np.float32)
+    # Pen down at the seed's end: the first new row draws on from it (a stroke), then a move
+    # and one more line. Pen up: the first new row is a move, so one stroke.
+    for s, strokes, ink in ((open_end, 2, 70.0), (seed, 1, 20.0)):
+        s3 = np.vstack([s, tail]).astype(np.float32)
+        assert measures.added_pen_strokes(s3, len(s)) == strokes
+        assert measures.added_ink(s3, len(s)) == pytest.approx(ink)
+        # The renderer's non-seed lines agree (runs of one point are moves, not ink).
+        assert strokes == sum(not r.seed and len(r.points) > 1 for r in pen_runs(s3, len(s)))
+    # Drawn on from an open seed end, the continuation's line includes the seed's end point.
+    s3 = np.vstack([open_end, [[50, 0, 1]]]).astype(np.float32)
+    assert measures.single_straight_line(s3, len(open_end))
+    assert measures.added_pen_strokes(s3, len(open_end)) == 1
+    three, n = _respond(find_item("construction").seed, [(-20, 0), (20, 0)], [(0, -20), (0, 20)],
+                        [(-5, -5), (5, 5)])
+    assert measures.added_pen_strokes(three, n) == 3
+
+
 def test_composite_is_mean_z_against_the_population() -> None:
     rows = [
         measures.response_measures(True, True, 2, 3.0, 4, None),
@@ -244,13 +315,19 @@ def test_cli_run_writes_scores_pictures_and_report(runner, tmp_path) -> None:
             assert r["surprise"] is not None and r["class_share"] > 0
         else:
             assert r["originality"] == 0 and r["surprise"] is None
+        assert r["added_strokes"] == measures.added_pen_strokes(r["strokes"], r["n_seed"])
+        assert isinstance(r["straight_line"], bool)
     for s in doc["subjects"]:
-        assert s["fluency"] == sum(r["valid"] for r in doc["responses"]
-                                   if r["subject"] == s["name"])
+        mine = [r for r in doc["responses"] if r["subject"] == s["name"]]
+        assert s["fluency"] == sum(r["valid"] for r in mine)
+        assert s["added_strokes"] == pytest.approx(np.mean([r["added_strokes"] for r in mine]))
+        inked = [r["straight_line"] for r in mine if r["new_ink"] > 0]
+        assert s["straight_line_share"] == (pytest.approx(np.mean(inked)) if inked else None)
         assert set(s["items"]) == {"construction", "completion-open-circle"}
     page = (out / "index.html").read_text()
     assert page.count('<svg class="response"') == len(doc["responses"])
     assert 'id="subject-table"' in page
+    assert 'data-key="added_strokes"' in page and 'data-key="straight_line_share"' in page
     assert "http://" not in page.replace('xmlns="http://www.w3.org', "").replace(
         'xmlns:ev="http://www.w3.org', "").replace('xmlns:xlink="http://www.w3.org', "")
     # Same seed, same run.
@@ -396,6 +473,29 @@ def test_population_scores_per_item_or_pooled_over_the_run() -> None:
     a = per_item["subjects"]["a"]
     assert a["flexibility"] == 1 and a["items"]["construction"]["fluency"] == 20
     assert a["sds"] == pytest.approx(measures.semantic_diversity(np.tile([0.9, 0.1], (20, 1))))
+
+
+def test_population_scores_report_the_gaming_checks() -> None:
+    items = [find_item("construction")]
+    seed = items[0].seed
+    line, n = _respond(seed, [(-60, 0), (60, 0)])
+    cross, _ = _respond(seed, [(-20, 0), (20, 0)], [(0, -20), (0, 20)])
+    drawn = [(line, 50.0, True), (cross, 80.0, True), (seed, 0.0, False)]  # the last: no ink
+    scored = [
+        battery_run.Scored("a", "construction", k, s3, n, "cat", 0.8, np.array([0.9, 0.1]),
+                           True, measures.Validity(ink, ok, True), ok, None,
+                           measures.Elaboration(0, 0.0, None), None, None)
+        for k, (s3, ink, ok) in enumerate(drawn)
+    ]
+    pop = battery_run.population_scores(scored, ["a"], items, ["cat", "dog"], CFG)
+    rows = sorted(pop["responses"], key=lambda r: r["index"])
+    assert [(r["added_strokes"], r["straight_line"]) for r in rows] == [
+        (1, True), (2, False), (0, False)]
+    a = pop["subjects"]["a"]
+    assert a["added_strokes"] == pytest.approx(1.0)  # every response, the inkless one too
+    assert a["straight_line_share"] == pytest.approx(0.5)  # over the two that added ink
+    none = battery_run.population_scores(scored[2:], ["a"], items, ["cat", "dog"], CFG)
+    assert none["subjects"]["a"]["straight_line_share"] is None
 
 
 # ----------------------------------------------------------------------------- newcomer output

@@ -245,12 +245,16 @@ def register(app: typer.Typer) -> None:
                 f"torrance: {len(responders)} subject(s) × {len(items)} item(s) × "
                 f"{run.responses} response(s) drawn and scored in "
                 f"{time.perf_counter() - started:.1f} s", markup=False)
+        def num(v: float | None, fmt: str) -> str:
+            return "–" if v is None else format(v, fmt)
+
         for s in doc["subjects"]:
-            comp = s["composite"]
             console.print(
                 f"{s['name']}: fluency {s['fluency']}/{s['responses']}, flexibility "
                 f"{s['flexibility']}, originality {s['originality']:.0f}, composite "
-                f"{'–' if comp is None else f'{comp:+.3f}'}", markup=False)
+                f"{num(s['composite'], '+.3f')}; added strokes "
+                f"{num(s['added_strokes'], '.2f')}, single straight lines "
+                f"{num(s['straight_line_share'], '.0%')}", markup=False)
         console.print(composite_reference(len(doc["subjects"]), run.responses), markup=False)
         console.print(f"report: {output / 'index.html'}", markup=False)
         if doc["failures"]:

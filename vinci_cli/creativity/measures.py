@@ -52,6 +52,12 @@ class ScoringConfig:
     """Originality: the class shares are counted over the valid responses to the same item
     (``item``, the TTCT's way) or over every valid response of the run (``run``: small runs,
     where one response per item is already 5 %)."""
+    line_tolerance: float = 0.05
+    """Gaming check: added ink is a *single near-straight line* when every added point lies
+    within this fraction of the ink's extent of one straight line. 5 % of the line's length
+    is a line drawn freehand (a hand wobbles that much), while any figure that bends (an L,
+    an arc, a closed contour) strays far more. A DDPG agent learned to fool the judge with
+    one long line out of every seed figure; this measures how often a subject does it."""
 
     def __post_init__(self) -> None:
         if not 0 < self.rare <= self.frequent <= 1:
@@ -59,7 +65,7 @@ class ScoringConfig:
                 f"originality thresholds need 0 < rare ({self.rare}) <= frequent "
                 f"({self.frequent}) <= 1"
             )
-        for name in ("min_new_ink", "touch", "close_tol", "absorb"):
+        for name in ("min_new_ink", "touch", "close_tol", "absorb", "line_tolerance"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.straightness >= 1.0:
@@ -117,6 +123,51 @@ def added_ink(strokes: ArrayLike, n_seed: int) -> float:
     """Ink length (pixels) of the lines drawn by rows ``>= n_seed``."""
     s3 = as_stroke3(strokes)
     return ink_length(s3) - ink_length(s3[:n_seed])
+
+
+def added_pen_strokes(strokes: ArrayLike, n_seed: int) -> int:
+    """Pen-down strokes drawn by the rows after the seed: the runs of :func:`new_runs`.
+
+    The convention of :func:`~vinci_cli.sketch.strokes.ink_length` and the renderer: the
+    line into point ``i`` is drawn when row ``i - 1`` left the pen down, so the first new
+    row continues the seed's last stroke when the seed ends pen-down (that continuation is
+    one added stroke). Pen-up moves draw nothing; a zero-length pen-down line counts, as
+    the renderer draws it as a dot.
+    """
+    return len(new_runs(strokes, n_seed))
+
+
+def _extent(points: NDArray) -> float:
+    """Largest distance between two of ``points`` (one row at a time: O(n) memory)."""
+    pts = np.unique(points, axis=0)
+    return max((float(np.hypot(*(pts[i + 1:] - p).T).max()) for i, p in
+                enumerate(pts[:-1])), default=0.0)
+
+
+def single_straight_line(
+    strokes: ArrayLike, n_seed: int, tolerance: float = ScoringConfig.line_tolerance
+) -> bool:
+    """Is the added ink a single near-straight line? (docs/torrance.md, "Gaming checks")
+
+    Every point of the pen-down lines after the seed, over all new strokes (a dashed line
+    is still one line), lies within ``tolerance`` × the ink's extent (the largest distance
+    between its points) of the principal axis of the ink (its total-least-squares line,
+    fitted to the lines resampled every extent/100, so each part weighs by its length).
+    Needs an extent > 0: no added ink is False (it is already invalid: too little ink).
+    """
+    runs = new_runs(strokes, n_seed)
+    if not runs:
+        return False
+    pts = np.concatenate(runs)
+    extent = _extent(pts)
+    if extent <= 0:
+        return False
+    dense = np.concatenate([densify(r, extent / 100) for r in runs])
+    centre = dense.mean(axis=0)
+    # The last right-singular vector is the line's normal (the direction of least spread).
+    normal = np.linalg.svd(dense - centre, full_matrices=False)[2][-1]
+    # A band around a line is convex, so the vertices bound every segment between them.
+    return bool(np.abs((pts - centre) @ normal).max() <= tolerance * extent)
 
 
 class Validity(NamedTuple):

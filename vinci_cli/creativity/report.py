@@ -32,6 +32,10 @@ SUMMARY_ROWS: tuple[tuple[str, str, str, bool | None], ...] = (
     ("elaboration_strokes", "Elaboration (strokes after recognisable)", "{:.2f}", True),
     ("elaboration_ink", "Elaboration (ink px after recognisable)", "{:.0f}", True),
     ("closure", "Resistance to premature closure (0–2)", "{:.2f}", True),
+    # The gaming checks: one straight line out of every figure fools the judge.
+    ("added_strokes", "Added pen-down strokes per response (mean)", "{:.2f}", None),
+    ("straight_line_share", "Single straight line (share of inked responses)", "{:.0%}",
+     False),
     ("composite", "Composite (mean z against this run; see below)", "{:+.3f}", True),
 )
 
@@ -149,6 +153,9 @@ def _card(row: Mapping[str, Any]) -> str:
         ("elaboration", f"{row['elaboration_strokes']} st / {row['elaboration_ink']:.0f} px"
          if ok else "–"),
     ]
+    if row.get("added_strokes") is not None:
+        facts.append(("added", f"{row['added_strokes']} st"
+                      + (", straight line" if row.get("straight_line") else "")))
     if row.get("closure") is not None:
         facts.append(("closure", f"{row['closure']} ({row['closure_reason']})"))
     facts.append(("composite", _fmt(row.get("composite"), "{:+.2f}")))

@@ -39,6 +39,7 @@ from vinci_cli.creativity.measures import (
     Norms,
     ScoringConfig,
     Validity,
+    added_pen_strokes,
     builds_on_seed,
     class_shares,
     composite,
@@ -50,6 +51,7 @@ from vinci_cli.creativity.measures import (
     premature_closure,
     response_measures,
     semantic_diversity,
+    single_straight_line,
     stroke_ends,
 )
 from vinci_cli.creativity.subjects import Responder, Subject, unique_names
@@ -154,6 +156,14 @@ def population_scores(
     Returns ``{"responses": [...], "subjects": {...}, "norms": {...}}`` with plain JSON
     values (the ``scores.json`` layout of docs/torrance.md, without the run's metadata).
     """
+    # The gaming checks (docs/torrance.md): pure functions of the strokes, every response.
+    gaming = {
+        (r.subject, r.item, r.index): (
+            added_pen_strokes(r.strokes, r.n_seed),
+            single_straight_line(r.strokes, r.n_seed, config.line_tolerance),
+        )
+        for r in scored
+    }
     by_item: dict[str, list[Scored]] = {it.name: [] for it in items}
     for r in scored:
         by_item[r.item].append(r)
@@ -186,7 +196,8 @@ def population_scores(
         for (r, _m, orig, share), f in zip(rows, filled, strict=True):
             per_subject_item.setdefault((r.subject, it.name), []).append(f)
             z = composite([f], ref)
-            resp_rows.append(_response_json(r, orig, share, class_names, z))
+            resp_rows.append(_response_json(r, orig, share, class_names, z,
+                                            gaming[(r.subject, r.item, r.index)]))
     subj_out: dict[str, dict] = {}
     for s in subjects:
         mine = [r for r in scored if r.subject == s]
@@ -213,6 +224,8 @@ def population_scores(
             }
         surprises = [r.surprise for r in valid if r.surprise is not None]
         closures = [r.closure.score for r in mine if r.closure is not None and r.valid]
+        hacks = [gaming[(r.subject, r.item, r.index)] for r in mine]
+        inked = [g for r, g in zip(mine, hacks, strict=True) if r.validity.new_ink > 0]
         subj_out[s] = {
             "responses": len(mine),
             "fluency": len(valid),
@@ -232,6 +245,11 @@ def population_scores(
             "elaboration_ink": float(np.mean([r.elaboration.ink for r in valid]))
             if valid else 0.0,
             "closure": float(np.mean(closures)) if closures else None,
+            # Over every response, valid or not: gaming is not limited to valid responses.
+            "added_strokes": float(np.mean([n for n, _ in hacks])) if hacks else None,
+            # Over the responses that added ink (no ink is a different failure: invalid).
+            "straight_line_share": float(np.mean([line for _, line in inked]))
+            if inked else None,
             "composite": float(np.mean(comps)) if comps else None,
             "classes": dict(Counter(r.label for r in valid).most_common()),
             "items": item_scores,
@@ -240,7 +258,8 @@ def population_scores(
 
 
 def _response_json(
-    r: Scored, orig: int, share: float | None, class_names: Sequence[str], z: float | None
+    r: Scored, orig: int, share: float | None, class_names: Sequence[str], z: float | None,
+    gaming: tuple[int, bool],
 ) -> dict:
     top = np.argsort(-r.probs)[:3]
     return {
@@ -266,6 +285,8 @@ def _response_json(
         "elaboration_ink": round(float(r.elaboration.ink), 3),
         "closure": None if r.closure is None else int(r.closure.score),
         "closure_reason": None if r.closure is None else r.closure.reason,
+        "added_strokes": int(gaming[0]),
+        "straight_line": bool(gaming[1]),
         "composite": None if z is None else round(float(z), 6),
     }
 
