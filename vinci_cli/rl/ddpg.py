@@ -125,8 +125,9 @@ class DDPGConfig:
             raise FieldError("ddpg", "actor", f"must be decoder or head, got {self.actor!r}")
         if self.noise not in ("ou", "gaussian"):
             raise FieldError("ddpg", "noise", f"unknown noise {self.noise!r} (use ou or gaussian)")
-        for name in ("offset_l2", "offset_l2_free", "anchor_weight", "noise_sigma", "noise_offset_sigma",
-                     "noise_final_sigma", "actor_weight_decay", "critic_weight_decay"):
+        for name in ("offset_l2", "offset_l2_free", "anchor_weight", "noise_sigma",
+                     "noise_offset_sigma", "noise_final_sigma", "actor_weight_decay",
+                     "critic_weight_decay"):
             value = getattr(self, name)
             if value is not None and value < 0:
                 raise FieldError("ddpg", name, f"must be >= 0, got {value}")
@@ -506,7 +507,8 @@ def init_actor_from_sketch_rnn(actor: Actor, model: Any, max_offset: float) -> N
     """Copy a conditional Sketch-RNN decoder (``model.sketch_rnn.SketchRNN``) into ``actor``.
 
     A class-conditional model is bound at its mean class embedding
-    (:func:`~vinci_cli.model.classes.bind_mean_class`). Copies the z → (h0, c0) projection ``decoder.init``, the LSTM kernels ``weight_ih``
+    (:func:`~vinci_cli.model.classes.bind_mean_class`).
+    Copies the z → (h0, c0) projection ``decoder.init``, the LSTM kernels ``weight_ih``
     (rows: stroke then z, as the actor's input) and ``weight_hh``, the bias with the model's
     forget bias folded in, and the output rows ``pen, π, μx, μy`` of the MDN layer; sets the
     offset squash to ``scale_factor / max_offset`` so the actor's offsets are the decoder's
