@@ -167,3 +167,20 @@ def test_broken_plugin_mid_run(runner: CliRunner, tmp_path: Path, config_file: P
 def test_evaluate_bad_run_dir(runner: CliRunner, tmp_path: Path) -> None:
     res = runner.invoke(app, ["evaluate", str(tmp_path / "missing")])
     assert res.exit_code == 2 and "does not exist" in res.stderr
+
+
+def test_battery_flag_starts_episodes_from_a_blank_page_and_every_figure():
+    from vinci_cli.cli.train import _seed_shapes
+    from vinci_cli.creativity.items import battery
+    from vinci_cli.rl.config import TrainConfig
+
+    shapes = _seed_shapes(["circle"], battery=True)
+    assert shapes[:2] == ("circle", "blank")
+    assert len(shapes) == 2 + len(battery("B"))
+    cfg = TrainConfig(seed_shapes=shapes)
+    assert cfg.episode_seed_strokes(1) is None  # the blank page
+    item = battery("B")[0]
+    import numpy as np
+
+    assert np.array_equal(cfg.episode_seed_strokes(2), item.seed)  # as the test draws it
+    assert _seed_shapes(None, battery=False) is None

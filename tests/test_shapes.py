@@ -112,3 +112,25 @@ def test_unknown_name_lists_the_valid_ones() -> None:
 def test_bad_size_or_points(kwargs: dict) -> None:
     with pytest.raises(InputError):
         shapes.seed_shape("circle", **kwargs)
+
+
+def test_seed_spec_blank_name_and_size():
+    import numpy as np
+
+    from vinci_cli.sketch.shapes import seed_shape, seed_spec
+
+    assert seed_spec("blank").shape == (0, 3)
+    assert np.array_equal(seed_spec("egg"), seed_shape("egg"))
+    assert np.array_equal(seed_spec("egg@160"), seed_shape("egg", 160.0))
+
+
+def test_seed_spec_bad_size_names_the_spec():
+    import pytest
+
+    from vinci_cli.errors import InputError
+    from vinci_cli.sketch.shapes import seed_spec
+
+    with pytest.raises(InputError, match="'egg@big'"):
+        seed_spec("egg@big")
+    with pytest.raises(InputError, match="unknown seed shape"):
+        seed_spec("nope@10")
