@@ -75,7 +75,7 @@ def grids(doc: dict, out: Path) -> list[Path]:
         if not rows:
             continue
         recs = [SketchRecord(np.asarray(r["strokes"], np.float32), r["n_seed"]) for r in rows]
-        caps = [f"{r['label']}{'' if r['valid'] else ' ✗'}" for r in rows]
+        caps = [f"{r['label']}{'' if r['valid'] else ' (invalid)'}" for r in rows]
         safe = "".join(c if c.isalnum() else "_" for c in s["name"])
         path = out / f"grid-{safe}.png"
         columns = max(1, len(rows) // len({r["item"] for r in rows}))
@@ -105,6 +105,10 @@ def main() -> None:
     ap.add_argument("--also", action="append", default=[],
                     help="extra model subjects NAME@T (e.g. a teacher for reference)")
     ap.add_argument("--skip-train", action="store_true", help="reuse OUT/seed-S/agent")
+    ap.add_argument("--originality-pool", default="run",
+                    help="class shares per 'item' or over the 'run' (the default here: with "
+                    "a few responses per item every class is >= 5 %% of its item, so every "
+                    "subject scores 0 per item)")
     args = ap.parse_args()
 
     import torch
@@ -151,7 +155,7 @@ def main() -> None:
         t1 = time.perf_counter()
         report = out / f"seed-{seed}" / "report"
         doc = battery_run.run_battery(people, items, judge, ref, str(report), run,
-                                      ScoringConfig())
+                                      ScoringConfig(originality_pool=args.originality_pool))
         t_test = time.perf_counter() - t1
         pics = grids(doc, report)
         rows = subject_rows(doc)
