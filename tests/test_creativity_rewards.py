@@ -109,10 +109,10 @@ def test_recognizable_prefers_the_target_class(drawings) -> None:
     assert sheep(_sketch(drawings["circle"], n)) == CR.EMPTY  # nothing after the seed
     with pytest.raises(InputError, match="not in the bank"):
         _load("recognizable", target="cat")
-    with pytest.raises(InputError, match="needs option"):
+    with pytest.raises(InputError, match="judge=bank needs --reward-opt bank"):
         from vinci_cli.rewards import load_reward
 
-        load_reward("recognizable", {})
+        load_reward("recognizable", {"judge": "bank"})  # without bank: the recogniser
 
 
 @pytest.mark.shared
@@ -209,3 +209,140 @@ def test_creative_reward_in_the_environment(drawings) -> None:
                 break
     finally:
         env.close()
+
+
+# ----------------------------------------------------------------------------- the recogniser
+# The default judge: the embedded recogniser and the embedded default model as the reference,
+# so these run on a fresh install (no ../shared, no bank).
+
+FAST = {"novelty": {"norm_samples": 4}, "creative": {"norm_samples": 4},
+        "torrance": {"population": 4}}
+ONE_CLASS = "default:rabbit"
+"""A one-class reference (the default drawer's rabbit): one decoder for the surprise, not
+the default drawer's mixture of 24, where a test is not about the reference."""
+
+
+def _rec(name: str, **opts):
+    from vinci_cli.rewards import load_reward
+
+    return load_reward(name, {**FAST.get(name, {}), **opts})
+
+
+def _pen_down(rows: np.ndarray) -> np.ndarray:
+    return np.column_stack([rows, np.zeros(len(rows))]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def teacher() -> tuple[np.ndarray, str]:
+    """A blank-page drawing of the default drawer's class that the recogniser recognises
+    as that class (τ = 0.25, the first of a few seeded batches)."""
+    from vinci_cli.creativity.judge import recogniser_verdict
+    from vinci_cli.creativity.recogniser import load_recogniser
+    from vinci_cli.model import store
+    from vinci_cli.model.sampling import sample
+    from vinci_cli.seeding import torch_generator
+
+    rec, model = load_recogniser(), store.load_model("default")
+    name = "rabbit"
+    k = model.label_index(name)  # the drawer's index (the recogniser's may differ)
+    for seed in range(3):
+        drawn = sample(model, 8, labels=k, temperature=0.25, generator=torch_generator(seed))
+        for d, row in zip(drawn, rec.probabilities(drawn), strict=True):
+            v = recogniser_verdict(rec, row)
+            if v.recognised and v.label == name:
+                return d, name
+    pytest.fail(f"no τ = 0.25 {name} of the default drawer is recognised in 24 tries")
+
+
+def test_recogniser_is_the_default_judge_and_gives_little_ink_nothing(teacher) -> None:
+    drawing, _ = teacher
+    tick = _pen_down(np.array([[0.0, 0.0], [8.0, 4.0], [6.0, -3.0]]))  # < 30 px of ink
+    for name in ("recognizable", "novelty", "creative", "torrance"):
+        reward = _rec(name)
+        assert reward(_sketch(np.zeros((0, 3), np.float32), 0)) == CR.EMPTY, name
+        assert reward(_sketch(tick, 0)) == CR.EMPTY, name
+        assert -1.0 <= reward(_sketch(drawing, 0)) <= 1.0, name
+    # A recogniser folder, loaded as `vinci torrance --recogniser DIR` loads it.
+    from vinci_cli.creativity.recogniser import ASSET_DIR
+
+    same = _rec("recognizable", recogniser=str(ASSET_DIR), judge="recogniser")
+    assert same(_sketch(drawing, 0)) == _rec("recognizable")(_sketch(drawing, 0))
+
+
+def test_recogniser_recognizable_prefers_the_drawn_class(teacher) -> None:
+    drawing, name = teacher
+    own = _rec("recognizable", target=name)
+    value = own(_sketch(drawing, 0))
+    comps = own.components
+    assert 0.0 < value <= 1.0  # recognised as the target: it beats every other output
+    assert {"margin", "p_best", "p_none"} <= set(comps)
+    for other in ("sheep", "bird", "trombone"):
+        assert value > _rec("recognizable", target=other)(_sketch(drawing, 0)), other
+    best = _rec("recognizable")
+    assert best(_sketch(drawing, 0)) == pytest.approx(2 * best.components["margin"] - 1)
+    with pytest.raises(InputError, match="target='cat': not a class of the recogniser"):
+        _rec("recognizable", target="cat")
+
+
+def test_recogniser_gates_novelty_and_creative(teacher) -> None:
+    """−1 unless recognised: the one long line that fooled the bank, and random scribbles
+    whenever the recogniser says none of its classes."""
+    from vinci_cli.creativity.judge import recogniser_verdict
+    from vinci_cli.creativity.recogniser import load_recogniser
+
+    rec = load_recogniser()
+    novelty, creative = _rec("novelty", reference=ONE_CLASS), _rec("creative", reference=ONE_CLASS)
+    rng = np.random.default_rng(0)
+    line = _pen_down(np.column_stack([rng.uniform(5, 15, 40), rng.normal(0, 1, 40)]))
+    assert novelty(_sketch(line, 0)) == CR.EMPTY and creative(_sketch(line, 0)) == CR.EMPTY
+    rejected = 0
+    for seed in range(8):
+        scribble = _pen_down(np.random.default_rng(seed).normal(0, 25, (40, 2)))
+        recognised = recogniser_verdict(rec, rec.probabilities([scribble])[0]).recognised
+        v = novelty(_sketch(scribble, 0))
+        if recognised:
+            assert v == novelty.components["surprise"] and creative(_sketch(scribble, 0)) > -1
+        else:
+            rejected += 1
+            assert v == CR.EMPTY and creative(_sketch(scribble, 0)) == CR.EMPTY, seed
+            assert creative.components["novelty"] > 0.0  # surprising, and still gated
+    assert rejected  # the rule was exercised
+    drawing, name = teacher
+    assert novelty(_sketch(drawing, 0)) > CR.EMPTY
+    mine = _rec("creative", target=name, reference=ONE_CLASS)
+    assert mine(_sketch(drawing, 0)) > CR.EMPTY and mine.components["recognisability"] > 0
+
+
+def test_recogniser_torrance_is_incremental_and_blank_page_matches_the_item(teacher) -> None:
+    from vinci_cli.creativity.items import find_item
+
+    drawing, _ = teacher
+    egg = find_item("construction").seed
+    resp = np.concatenate([egg, drawing])
+    live = _rec("torrance", item="construction", reference=ONE_CLASS)
+    for k in range(len(egg) + 1, len(resp) + 1):
+        stepwise = live(_sketch(resp[:k], len(egg)))
+    fresh = _rec("torrance", item="construction", reference=ONE_CLASS)
+    assert stepwise == pytest.approx(fresh(_sketch(resp, len(egg))), abs=1e-6)
+    assert fresh(_sketch(drawing, 0)) == pytest.approx(stepwise, abs=1e-6)
+    assert {"fluency", "originality", "elaboration"} <= set(live.components)
+    live.reset()
+    assert live(_sketch(resp, len(egg))) == pytest.approx(stepwise, abs=1e-6)
+
+
+def test_judge_options_are_checked_in_one_line() -> None:
+    cases = [
+        ({"judge": "bank"}, "--reward-opt judge=bank needs --reward-opt bank"),
+        ({"judge": "nope"}, "--reward-opt judge='nope': use auto, recogniser or bank"),
+        ({"judge": "recogniser", "bank": "store"}, "--reward-opt bank goes with judge=bank"),
+        ({"judge": "bank", "bank": "store", "recogniser": "x"},
+         "--reward-opt recogniser goes with judge=recogniser"),
+        ({"beta": 2.0}, "--reward-opt beta=2.0: applies to the bank judge only"),
+        ({"min_margin": 0.1}, "--reward-opt min_margin=0.1"),
+        ({"max_nll": 3.0}, "--reward-opt max_nll=3.0"),
+    ]
+    for name in ("recognizable", "novelty", "creative", "torrance"):
+        for opts, message in cases:
+            with pytest.raises(InputError) as err:
+                _rec(name, **opts)
+            assert message in str(err.value) and "\n" not in str(err.value), (name, opts)

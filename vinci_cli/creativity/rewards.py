@@ -1,11 +1,14 @@
-"""Creativity rewards built on the class-model bank and a reference Sketch-RNN.
+"""Creativity rewards judged by the raster recogniser (default) or a class-model bank.
 
 ``recognizable``, ``novelty``, ``creative`` and ``torrance`` (docs/creativity.md gives every
-rule and what each costs per call). All four are incremental: the sketch of an episode grows
-by a row per step, so each keeps the decoder states of the prefix it has read
-(:class:`vinci_cli.creativity.bank.PrefixScorer`) and feeds only the new rows; ``reset()``
-(called by the environment at each episode start) drops them. All return values in
-[-1, 1] and expose their parts as ``last_components``.
+rule and what each costs per call). The judge (``judge=auto|recogniser|bank``) says what the
+sketch is and whether it is recognised: the recogniser, which rasterises the whole sketch at
+each call, is the default because the bank's likelihood was fooled by one long line; the
+bank keeps its exact numbers. All four are incremental: the sketch of an episode grows by a
+row per step, so the bank and the reference Sketch-RNN keep the decoder states of the prefix
+they have read (:class:`vinci_cli.creativity.bank.PrefixScorer`) and feed only the new rows;
+``reset()`` (called by the environment at each episode start) drops them. All return values
+in [-1, 1] and expose their parts as ``last_components``.
 """
 
 from __future__ import annotations
@@ -18,7 +21,16 @@ import numpy as np
 
 from vinci_cli.creativity import bank as classify
 from vinci_cli.creativity import measures
+from vinci_cli.creativity.bank import Classification
 from vinci_cli.creativity.items import find_item
+from vinci_cli.creativity.reward_judge import (
+    OPTIONS_HELP,
+    JudgeSpec,
+    PrefixVerdicts,
+    judge_many,
+    judge_spec,
+    reader,
+)
 from vinci_cli.errors import InputError
 from vinci_cli.model import store
 from vinci_cli.model.classes import all_classes, choose_labels, has_classes
@@ -83,19 +95,6 @@ def combine(recog: float, novel: float, rule: str = "harmonic") -> float:
 
 
 @lru_cache(maxsize=8)
-def _bank(spec: str, beta: float | None, min_margin: float | None,
-          max_nll: float | None = None) -> classify.ClassBank:
-    """Banks are loaded once per process (24 models take a second or two); ``spec`` is a
-    folder of class models or ``NAME,NAME,…`` (``store`` = every model in the store)."""
-    cfg = classify.BankConfig(
-        **{k: v for k, v in {"beta": beta, "min_margin": min_margin, "max_nll": max_nll}.items()
-           if v is not None}
-    )
-    return classify.ClassBank.load(classify.default_bank_spec() if spec == "store" else spec,
-                                   cfg)
-
-
-@lru_cache(maxsize=8)
 def _reference(spec: str) -> Any:
     return store.load_model(spec)
 
@@ -139,23 +138,6 @@ def _stroke3(sketch: Any) -> tuple[np.ndarray, int]:
     return s3, int(getattr(sketch, "n_seed", 0))
 
 
-class _Recogniser:
-    """The bank's verdict on a growing sketch, incrementally."""
-
-    def __init__(self, bank: classify.ClassBank) -> None:
-        self.bank = bank
-        self.scorer = classify.PrefixScorer(bank.scoring)
-
-    def reset(self) -> None:
-        self.scorer.reset()
-
-    def steps(self, s3: np.ndarray) -> list[classify.StepNLL]:
-        return self.scorer.steps(s3)
-
-    def verdict(self, s3: np.ndarray) -> classify.Classification:
-        return self.bank.verdict(self.scorer.nll(s3))
-
-
 class _Surprise:
     """The reference model's per-step NLL of the rows after the seed, incrementally."""
 
@@ -189,124 +171,150 @@ def _check_spread(spread: float) -> None:
 # ----------------------------------------------------------------------------- the rewards
 
 
+def _shared_options(cls: type) -> type:
+    """Adds the judge's options to the factory's option help (they are the same for all)."""
+    cls.__init__.__doc__ = f"{cls.__init__.__doc__ or ''}\n\n{OPTIONS_HELP}"
+    return cls
+
+
+JUDGE_HELP = (
+    "judge = recogniser (the embedded one, or recogniser=DIR) or bank (bank = folder or "
+    "NAME,NAME,... of class models); auto: bank if given, else the recogniser"
+)
+
+
+@_shared_options
 class Recognizable:
-    """recognizable: the class bank's probability margin for a target class (or the best)."""
+    """recognizable: the judge's probability margin for a target class (or the best)."""
 
     description = (
-        "class-bank margin p_target - max p_other in [-1, 1] (no target: 2*(p_best - "
-        "p_second) - 1); bank = folder or NAME,NAME,... of class models"
+        "judge's margin p_target - max p_other in [-1, 1] (no target: 2*(p_best - "
+        "p_strongest_other) - 1; the recogniser's \"none\" competes); " + JUDGE_HELP
     )
 
     def __init__(
         self,
-        bank: str,
+        bank: str = "",
         target: str = "",
+        judge: str = "auto",
+        recogniser: str = "",
         beta: float | None = None,
         min_margin: float | None = None,
         max_nll: float | None = None,
         min_ink: float = MIN_INK,
     ) -> None:
+        """``target``: the class to recognise ("" = whichever is best)."""
         self.min_ink = _check_min_ink(min_ink)
-        self.recogniser = _Recogniser(_bank(bank, beta, min_margin, max_nll))
-        self.target = self.recogniser.bank.index(target) if target else None
+        self.reader = reader(judge_spec(judge, recogniser, bank, beta, min_margin, max_nll))
+        self.target = self.reader.index(target) if target else None
         self.last_components: dict[str, float] = {}
 
     def reset(self) -> None:
-        self.recogniser.reset()
+        self.reader.reset()
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
-        v = self.recogniser.verdict(s3)
-        if self.target is None:
-            value = 2.0 * v.margin - 1.0
-        else:
-            value = classify.target_margin(v.probs, self.target)
-        self.last_components = {"margin": v.margin, "p_best": float(v.probs.max())}
+        v = self.reader.read(s3)
+        value = 2.0 * v.margin - 1.0 if self.target is None else v.target_margin(self.target)
+        self.last_components = v.components()
         return float(value)
 
 
+@_shared_options
 class Novelty:
     """novelty: surprise under a reference model given the seed, gated by recognition."""
 
     description = (
         "tanh of the reference model's NLL/step of the rows after the seed, in std units of "
-        "its own samples' NLL; -1 unless the class bank recognises the sketch"
+        "its own samples' NLL; -1 unless the judge recognises the sketch; " + JUDGE_HELP
     )
 
     def __init__(
         self,
-        bank: str,
+        bank: str = "",
         reference: str = "default",
         spread: float = 2.0,
+        judge: str = "auto",
+        recogniser: str = "",
         beta: float | None = None,
         min_margin: float | None = None,
         max_nll: float | None = None,
         norm_samples: int = 16,
         min_ink: float = MIN_INK,
     ) -> None:
+        """``reference``: the model whose surprise is novelty (a store name, path or
+        MODEL:CLASS); ``spread``: standard deviations of the reference's own NLL that
+        tanh maps to 0.76; ``norm_samples``: reference samples the NLL norms come from."""
         self.min_ink = _check_min_ink(min_ink)
         _check_spread(spread)
+        self.reader = reader(judge_spec(judge, recogniser, bank, beta, min_margin, max_nll))
         self.surprise = _Surprise(reference, spread, norm_samples)
-        self.recogniser = _Recogniser(_bank(bank, beta, min_margin, max_nll))
         self.last_components: dict[str, float] = {}
 
     def reset(self) -> None:
         self.surprise.reset()
-        self.recogniser.reset()
+        self.reader.reset()
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         novel, _ = self.surprise.score(s3, n_seed)
-        v = self.recogniser.verdict(s3)
+        v = self.reader.read(s3)
         self.last_components = {"surprise": novel, "margin": v.margin}
         return novel if v.recognised else EMPTY
 
 
+@_shared_options
 class Creative:
     """creative: recognisable and novel at once (harmonic mean or product of the two)."""
 
     description = (
-        "2*H(r, n) - 1 with r the class-bank margin (for target, if given) and n the "
+        "2*H(r, n) - 1 with r the judge's margin (for target, if given) and n the "
         "novelty in [0, 1]; H the harmonic mean (rule=harmonic) or r*n (product); -1 unless "
-        "recognised"
+        "recognised; " + JUDGE_HELP
     )
 
     def __init__(
         self,
-        bank: str,
+        bank: str = "",
         target: str = "",
         reference: str = "default",
         rule: str = "harmonic",
         spread: float = 2.0,
+        judge: str = "auto",
+        recogniser: str = "",
         beta: float | None = None,
         min_margin: float | None = None,
         max_nll: float | None = None,
         norm_samples: int = 16,
         min_ink: float = MIN_INK,
     ) -> None:
+        """``target``: the class to recognise ("" = whichever is best); ``reference``: the
+        model whose surprise is novelty; ``rule``: harmonic or product; ``spread``:
+        standard deviations of the reference's NLL that tanh maps to 0.76;
+        ``norm_samples``: reference samples the NLL norms come from."""
         self.min_ink = _check_min_ink(min_ink)
         _check_spread(spread)
         combine(0.5, 0.0, rule)  # reject an unknown rule now, not at the first step
         self.rule = rule
-        self.recogniser = _Recogniser(_bank(bank, beta, min_margin, max_nll))
-        self.target = self.recogniser.bank.index(target) if target else None
+        self.reader = reader(judge_spec(judge, recogniser, bank, beta, min_margin, max_nll))
+        self.target = self.reader.index(target) if target else None
         self.surprise = _Surprise(reference, spread, norm_samples)
         self.last_components: dict[str, float] = {}
 
     def reset(self) -> None:
-        self.recogniser.reset()
+        self.reader.reset()
         self.surprise.reset()
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
-        v = self.recogniser.verdict(s3)
-        r = recognisability(v.probs, self.target)
+        v = self.reader.read(s3)
+        r = v.recognisability(self.target)
         novel, _ = self.surprise.score(s3, n_seed)
         self.last_components = {"recognisability": r, "novelty": novel}
         if not v.recognised:
@@ -314,6 +322,7 @@ class Creative:
         return combine(r, novel, self.rule)
 
 
+@_shared_options
 class Torrance:
     """torrance: the Torrance composite of one response to a battery item, squashed by tanh.
 
@@ -323,37 +332,42 @@ class Torrance:
     description = (
         "tanh of the TTCT-style composite (mean z of fluency, flexibility, originality, "
         "surprise, elaboration, closure) of the sketch as a response to item, against a "
-        "population the reference model draws on that item"
+        "population the reference model draws on that item, both judged alike; " + JUDGE_HELP
     )
 
     def __init__(
         self,
-        bank: str,
+        bank: str = "",
         item: str = "construction",
         reference: str = "default",
         population: int = 16,
         temperature: float = 1.0,
+        judge: str = "auto",
+        recogniser: str = "",
         beta: float | None = None,
         min_margin: float | None = None,
         max_nll: float | None = None,
         seed: int = 0,
         min_ink: float = MIN_INK,
     ) -> None:
+        """``item``: the battery item the sketch responds to; ``reference``: the model
+        that draws the population and scores surprise; ``population``: responses in the
+        population; ``temperature``: the population's sampling temperature; ``seed``: the
+        population's seed."""
         self.min_ink = _check_min_ink(min_ink)
         if population < 2:
             raise InputError(f"--reward-opt population={population}: must be at least 2")
         self.item = find_item(item)
         self.cfg = measures.ScoringConfig()
-        self.bank = _bank(bank, beta, min_margin, max_nll)
-        self.recogniser = _Recogniser(self.bank)
+        spec = judge_spec(judge, recogniser, bank, beta, min_margin, max_nll)
+        self.reader = reader(spec)
         self.surprise = classify.PrefixScorer(list(_reference_models(reference)))
-        self.shares, self.norms = _population(
-            item, reference, bank, beta, min_margin, max_nll, population, temperature, seed
-        )
+        self.shares, self.norms = _population(item, reference, spec, population, temperature,
+                                              seed)
         self.last_components: dict[str, float] = {}
 
     def reset(self) -> None:
-        self.recogniser.reset()
+        self.reader.reset()
         self.surprise.reset()
 
     def __call__(self, sketch: Any) -> float:
@@ -364,9 +378,9 @@ class Torrance:
             # Drawn on a blank page (the trainer gave no seed): score it as drawn after the
             # item's figure, so that the test can still be the reward.
             s3, n_seed = concat(self.item.seed, s3), len(self.item.seed)
-        steps = self.recogniser.steps(s3)
+        final, prefixes = self.reader.judged(s3)
         ref_steps = self.surprise.steps(s3)
-        m = _response_row(self.item, s3, n_seed, steps, ref_steps, self.bank, self.cfg,
+        m = _response_row(self.item, s3, n_seed, final, prefixes, ref_steps, self.cfg,
                           self.shares)
         if m["surprise"] is None:
             m["surprise"] = self.norms.low_surprise
@@ -381,14 +395,17 @@ class _PopNorms:
         self.low_surprise = low_surprise
 
 
-def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict:
-    """One response's Torrance measures (a population of one subject: it is a new class)."""
-    final = bank.prefix_verdicts(steps, [len(s3)])[0]
+def _response_row(item: Any, s3: np.ndarray, n_seed: int, final: Classification,
+                  prefixes: PrefixVerdicts, ref_steps: Any, cfg: measures.ScoringConfig,
+                  shares: dict[str, float]) -> dict:
+    """One response's Torrance measures (a population of one subject: it is a new class);
+    ``prefixes`` is asked only for a valid response (elaboration's first recognised
+    prefix)."""
     valid = bool(measures.builds_on_seed(s3, n_seed, cfg).ok and final.recognised)
     first = None
     if valid:
         ends = measures.stroke_ends(s3, n_seed)
-        for k, v in zip(ends, bank.prefix_verdicts(steps, ends), strict=True):
+        for k, v in zip(ends, prefixes(ends), strict=True):
             if v.recognised and v.label == final.label:
                 first = k
                 break
@@ -403,28 +420,23 @@ def _response_row(item, s3, n_seed, steps, ref_steps, bank, cfg, shares) -> dict
 
 
 @lru_cache(maxsize=16)
-def _population(item_name, reference, bank_spec, beta, min_margin, max_nll, n, temperature,
-                seed):
+def _population(item_name: str, reference: str, spec: JudgeSpec, n: int, temperature: float,
+                seed: int) -> tuple[dict[str, float], _PopNorms]:
     """Class shares and norms of ``n`` responses the reference model draws on the item."""
     item = find_item(item_name)
-    bank = _bank(bank_spec, beta, min_margin, max_nll)
     cfg = measures.ScoringConfig()
-    drawn = _reference_sample(reference, n, temperature, seed, seed_strokes=item.seed)
-    drawn = [as_stroke3(d) for d in drawn]
-    steps = bank.steps(drawn)
+    n_seed = len(item.seed)
+    drawn = [as_stroke3(d) for d in
+             _reference_sample(reference, n, temperature, seed, seed_strokes=item.seed)]
+    judged = judge_many(spec, drawn, n_seed)
     per_model = classify.step_nlls_many(list(_reference_models(reference)), drawn)
     ref_steps = [[m[j] for m in per_model] for j in range(len(drawn))]
-    labels = []
-    for j, d in enumerate(drawn):
-        v = bank.prefix_verdicts([s[j] for s in steps], [len(d)])[0]
-        if measures.builds_on_seed(d, len(item.seed), cfg).ok and v.recognised:
-            labels.append(v.label)
-    shares = measures.class_shares(labels)
-    rows = [
-        _response_row(item, d, len(item.seed), [s[j] for s in steps], ref_steps[j], bank, cfg,
-                      shares)
-        for j, d in enumerate(drawn)
-    ]
+    shares = measures.class_shares([
+        final.label for d, (final, _) in zip(drawn, judged, strict=True)
+        if measures.builds_on_seed(d, n_seed, cfg).ok and final.recognised
+    ])
+    rows = [_response_row(item, d, n_seed, final, pre, ref_steps[j], cfg, shares)
+            for j, (d, (final, pre)) in enumerate(zip(drawn, judged, strict=True))]
     filled = measures.fill_surprise(rows)
     known = [r["surprise"] for r in rows if r["surprise"] is not None]
     return shares, _PopNorms(measures.norms(filled), min(known) if known else None)
