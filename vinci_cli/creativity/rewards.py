@@ -177,16 +177,15 @@ def _shared_options(cls: type) -> type:
     return cls
 
 
-JUDGE_HELP = (
-    "judge = recogniser (the embedded one, or recogniser=DIR) or bank (bank = folder or "
-    "NAME,NAME,... of class models); auto: bank if given, else the recogniser"
-)
+JUDGE_HELP = "judged by the recogniser (judge=bank with bank=DIR: a class-model bank)"
+"""The tail of every description (``vinci rewards show`` lists each option in full)."""
 
 
 @_shared_options
 class Recognizable:
     """recognizable: the judge's probability margin for a target class (or the best)."""
 
+    heavy = True  # loads the recogniser and the reference drawer: not built by the listing
     description = (
         "judge's margin p_target - max p_other in [-1, 1] (no target: 2*(p_best - "
         "p_strongest_other) - 1; the recogniser's \"none\" competes); " + JUDGE_HELP
@@ -226,6 +225,7 @@ class Recognizable:
 class Novelty:
     """novelty: surprise under a reference model given the seed, gated by recognition."""
 
+    heavy = True  # loads the recogniser and the reference drawer: not built by the listing
     description = (
         "tanh of the reference model's NLL/step of the rows after the seed, in std units of "
         "its own samples' NLL; -1 unless the judge recognises the sketch; " + JUDGE_HELP
@@ -271,6 +271,7 @@ class Novelty:
 class Creative:
     """creative: recognisable and novel at once (harmonic mean or product of the two)."""
 
+    heavy = True  # loads the recogniser and the reference drawer: not built by the listing
     description = (
         "2*H(r, n) - 1 with r the judge's margin (for target, if given) and n the "
         "novelty in [0, 1]; H the harmonic mean (rule=harmonic) or r*n (product); -1 unless "
@@ -329,6 +330,7 @@ class Torrance:
     A sketch without seed rows is scored as if it had been drawn after the item's figure.
     """
 
+    heavy = True  # loads the recogniser and the reference drawer: not built by the listing
     description = (
         "tanh of the TTCT-style composite (mean z of fluency, flexibility, originality, "
         "surprise, elaboration, closure) of the sketch as a response to item, against a "

@@ -576,8 +576,15 @@ def _check(
     try:
         obj = load()
         description = describe(obj)
-        if any(o.required for o in factory_options(obj)):
-            return RewardInfo(name, description, package, version, "ok", None), obj
+        # a factory with required options cannot be built blind; a "heavy" one (it loads
+        # models: seconds per listing) is only imported, as flake8 lists its plugins
+        if getattr(obj, "heavy", False) or any(o.required for o in factory_options(obj)):
+            try:
+                preset = preset_of(name, obj)
+            except PluginError as exc:
+                return RewardInfo(name, description, package, version, "broken",
+                                  exc.reason), obj
+            return RewardInfo(name, description, package, version, "ok", None, preset), obj
         fn = build(name, obj, {})
         description = describe(obj, fn)
         reward = Reward(name, fn, description)
