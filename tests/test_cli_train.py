@@ -184,3 +184,38 @@ def test_battery_flag_starts_episodes_from_a_blank_page_and_every_figure():
 
     assert np.array_equal(cfg.episode_seed_strokes(2), item.seed)  # as the test draws it
     assert _seed_shapes(None, battery=False) is None
+
+
+def test_creative_as_typed_trains_the_anchored_drawer(runner: CliRunner, tmp_path: Path) -> None:
+    """`vinci train --reward creative` on a fresh install: the preset's drawer agent (the CI
+    twin of configs/creative.toml: 2 short episodes)."""
+    run = tmp_path / "creative"
+    res = _train(runner, ["--reward", "creative", "--episodes", "2", "--max-strokes", "6",
+                          "--seed", "0", "--run-dir", str(run), "--threads", "1"])
+    assert res.exit_code == 0, res.stderr
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["env"]["encoder"] == "drawer" and cfg["env"]["prior_weight"] > 0
+    assert cfg["ddpg"]["actor"] == "head" and cfg["ddpg"]["anchor_weight"] > 0
+    assert cfg["train"]["actor_init"] == "default"
+    assert cfg["train"]["seed_shapes"][0] == "blank" and len(cfg["train"]["seed_shapes"]) == 12
+    assert cfg["sources"]["env.prior_weight"] == "preset"
+    assert cfg["sources"]["env.max_strokes"] == "flag"
+    # the agent draws: it loads and continues a seed
+    res = runner.invoke(app, ["draw", "--agent", str(run), "--seed-shape", "egg", "-o",
+                              str(tmp_path / "egg.json"), "--seed", "1"])
+    assert res.exit_code == 0, res.stderr
+    drawn = json.loads((tmp_path / "egg.json").read_text())
+    assert drawn["n_seed"] > 0
+
+
+def test_creative_config_file_resolves_as_shipped() -> None:
+    """configs/creative.toml runs as it is: it resolves, and says what the preset says."""
+    from vinci_cli.creativity.rewards import Creative
+    from vinci_cli.rl.config import file_layer, resolve
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "creative.toml"
+    cfg = resolve([file_layer(path, [])])
+    for section, table in Creative.preset.items():
+        for key, value in table.items():
+            got = getattr(getattr(cfg, section), key)
+            assert got == (tuple(value) if isinstance(value, list) else value), (section, key)

@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from vinci_cli.creativity import bank as classify
 from vinci_cli.creativity import measures
 from vinci_cli.creativity.bank import Classification
-from vinci_cli.creativity.items import find_item
+from vinci_cli.creativity.items import SEED_SIZE, battery, find_item
 from vinci_cli.creativity.reward_judge import (
     OPTIONS_HELP,
     JudgeSpec,
@@ -36,6 +36,7 @@ from vinci_cli.model import store
 from vinci_cli.model.classes import all_classes, choose_labels, has_classes
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import torch_generator
+from vinci_cli.sketch.shapes import BLANK
 from vinci_cli.sketch.strokes import as_stroke3, concat
 
 EMPTY = -1.0
@@ -267,11 +268,26 @@ class Novelty:
         return novel if v.recognised else EMPTY
 
 
+def _battery_starts() -> tuple[str, ...]:
+    """A blank page and every Form B figure at the size the battery draws it."""
+    return (BLANK, *(f"{i.shape}@{SEED_SIZE:g}" for i in battery("B")))
+
+
 @_shared_options
 class Creative:
     """creative: recognisable and novel at once (harmonic mean or product of the two)."""
 
     heavy = True  # loads the recogniser and the reference drawer: not built by the listing
+    # The creative agent of docs/creativity.md (configs/creative.toml writes it out): DDPG
+    # fine-tunes the embedded drawer, which it starts as (drawer state, head actor) and is
+    # held near by two anchors; episodes start from the battery's figures and blank pages.
+    preset: ClassVar[dict[str, dict[str, Any]]] = {
+        "env": {"encoder": "drawer", "prior_weight": 0.05, "max_offset": 40.0,
+                "max_strokes": 40, "reward_mode": "delta"},
+        "ddpg": {"actor": "head", "dec_rnn_size": 384, "num_mixture": 20,
+                 "anchor_weight": 3.0, "offset_l2": 0.0, "noise_offset_sigma": 0.05},
+        "train": {"actor_init": "default", "seed_shapes": _battery_starts()},
+    }
     description = (
         "2*H(r, n) - 1 with r the judge's margin (for target, if given) and n the "
         "novelty in [0, 1]; H the harmonic mean (rule=harmonic) or r*n (product); -1 unless "
