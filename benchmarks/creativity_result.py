@@ -137,7 +137,7 @@ def main() -> None:
         torch.set_num_threads(config.train.threads or torch.get_num_threads())
         t0 = time.perf_counter()
         if not args.skip_train:
-            def show(st) -> None:
+            def show(st, seed: int = seed) -> None:
                 if st.episode % 10 == 0:
                     print(f"seed {seed} episode {st.episode}/{st.total_episodes}: final "
                           f"{st.final_reward:+.3f} ({st.wall_s:.1f} s)", flush=True)
