@@ -392,3 +392,31 @@ def test_cli_train_seed_shape_option(tmp_path: Path, runner) -> None:
                               "--run-dir", str(tmp_path / "r")])
     assert bad.exit_code == 2
     assert "blob" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_anchored_drawer_agent_resumes_exactly(tmp_path: Path) -> None:
+    """The creative set-up's parts (drawer-state encoder, head actor from the drawer, actor
+    anchor, prior anchor, seed starts) on a cheap reward: split run == whole run."""
+    cfg = RunConfig(
+        env=SketchEnvConfig(reward="pixels", max_strokes=6, encoder="drawer", max_offset=40.0,
+                            prior_weight=0.05),
+        ddpg=DDPGConfig(actor="head", dec_rnn_size=384, num_mixture=20, anchor_weight=3.0,
+                        offset_l2=0.0),
+        train=TrainConfig(episodes=4, seed=2, device="cpu", threads=1, checkpoint_every=10,
+                          batch_size=8, learning_starts=8, eval_every=2, actor_init="default",
+                          seed_shapes=("blank", "egg@160")),
+    )
+
+    def stop_after_two(st) -> None:
+        if st.episode == 2:
+            raise KeyboardInterrupt
+
+    train(cfg, tmp_path / "whole")
+    train(cfg, tmp_path / "split", stop_after_two)
+    train(cfg, tmp_path / "split", resume=True)
+
+    def rows(run: Path) -> list[tuple[str, ...]]:
+        return [tuple(r[c] for c in METRICS_COLUMNS if c != "wall_s") for r in _rows(run)]
+
+    assert rows(tmp_path / "split") == rows(tmp_path / "whole")
+    assert len(rows(tmp_path / "whole")) == 4
