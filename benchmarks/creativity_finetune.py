@@ -1,0 +1,91 @@
+"""The creativity experiment with the drawer itself as the policy (docs/creativity.md):
+REINFORCE with a KL anchor (``vinci_cli/rl/finetune.py``) on ``creative``, then the whole
+battery: the fine-tuned drawer at τ 0.5 against the starting drawer at τ 0.25 / 0.5 / 1.0,
+per training seed, and their mean.
+
+    nice python benchmarks/creativity_finetune.py --out runs/creative-ft --seeds 0 1 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from creativity_result import grids, mean_subjects, subject_rows, table
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="runs/creative-ft")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=3e-5)
+    ap.add_argument("--kl-weight", type=float, default=0.1)
+    ap.add_argument("--responses", type=int, default=4)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--also", action="append", default=[])
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity import subjects
+    from vinci_cli.creativity.items import SEED_SIZE, battery
+    from vinci_cli.creativity.judge import RecogniserJudge
+    from vinci_cli.creativity.measures import ScoringConfig
+    from vinci_cli.creativity.recogniser import load_recogniser
+    from vinci_cli.model import store
+    from vinci_cli.rl.finetune import FinetuneConfig, finetune
+
+    out = Path(args.out)
+    judge = RecogniserJudge(load_recogniser())
+    starts = ("blank", *(f"{i.shape}@{SEED_SIZE:g}" for i in battery("B")))
+    per_seed, text = [], []
+    for seed in args.seeds:
+        cfg = FinetuneConfig(steps=args.steps, batch=args.batch, learning_rate=args.lr,
+                             kl_weight=args.kl_weight, seed_shapes=starts, seed=seed)
+        t0 = time.perf_counter()
+
+        def show(step: int, st: dict, seed: int = seed, t0: float = t0) -> None:
+            if step % 10 == 0 or step == 1:
+                print(f"seed {seed} step {step}: reward {st['reward']:+.3f} recognised "
+                      f"{st['recognised']:.0%} kl {st['kl']:+.2f} "
+                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+        tuned = finetune(store.load_model("default"), cfg, show)
+        t_train = time.perf_counter() - t0
+        model_dir = out / f"seed-{seed}" / "drawer"
+        tuned.save(model_dir)
+        people = [subjects.parse_model_subject(f"{model_dir}@0.5")] + [
+            subjects.parse_model_subject(f"default@{t}") for t in (0.25, 0.5, 1.0)
+        ] + [subjects.parse_model_subject(a) for a in args.also]
+        run = battery_run.BatteryConfig(responses=args.responses, seed=seed,
+                                        max_len=cfg.max_len)
+        report = out / f"seed-{seed}" / "report"
+        t1 = time.perf_counter()
+        doc = battery_run.run_battery(people, battery("B"), judge,
+                                      ("default", store.load_model("default")), str(report),
+                                      run, ScoringConfig(originality_pool="run"))
+        pics = grids(doc, report)
+        rows = subject_rows(doc)
+        rows[0]["name"] = "fine-tuned τ 0.5"
+        per_seed.append(rows)
+        block = (f"## seed {seed}\n\n{table(rows)}\n\nfine-tuning {t_train:.0f} s "
+                 f"({cfg.steps} updates x {cfg.batch} drawings), battery "
+                 f"{time.perf_counter() - t1:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
+        print(block, flush=True)
+        text.append(block)
+    mean = mean_subjects(per_seed)
+    text.append(f"## mean over seeds {args.seeds}\n\n{table(mean)}\n")
+    print(text[-1])
+    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
+    (out / "result.json").write_text(json.dumps({"per_seed": per_seed, "mean": mean},
+                                                indent=1), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()

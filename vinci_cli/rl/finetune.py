@@ -1,0 +1,160 @@
+"""Policy-gradient fine-tuning of a drawer on a reward, anchored to the drawer (experimental).
+
+DDPG's actor is a deterministic stroke; a drawer is a *distribution* over strokes. Here the
+drawer itself is the policy: drawings are sampled from it (τ = 1, so the sampled density is
+the model's own), each finished drawing is scored by a reward plugin, and the decoder moves
+along REINFORCE's gradient (Williams 1992) of the KL-regularised objective of RL
+fine-tuning of generative models (Jaques et al. 2017; Ziegler et al. 2019):
+
+    J(θ) = E_x~π_θ [ R(x) − β · (log π_θ(x) − log π_0(x)) ],
+    ∇J ≈ mean_b [ (A_b − mean A) · ∇ log π_θ(x_b) ],  A_b = R(x_b) − β (log π_θ − log π_0)(x_b)
+
+with ``π_0`` the frozen starting drawer and the batch mean as the baseline. Only the rows
+the policy drew count (a seed is given, not drawn). Used by
+``benchmarks/creativity_finetune.py`` (docs/creativity.md); there is no CLI command yet.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from vinci_cli.errors import FieldError
+from vinci_cli.model.classes import choose_labels, has_classes
+from vinci_cli.model.mixture import offset_log_density
+from vinci_cli.model.sampling import decoder_view, sample
+from vinci_cli.model.sketch_rnn import SketchRNN
+from vinci_cli.rewards.registry import load_reward
+from vinci_cli.seeding import derive_seed, make_rng, torch_generator
+from vinci_cli.sketch.shapes import seed_spec
+from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
+from vinci_cli.sketch.view import Sketch
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Hyperparameters of :func:`finetune` (no paper default: the Vinci paper uses DDPG)."""
+
+    reward: str = "creative"
+    """The reward plugin scoring each finished drawing."""
+    reward_options: dict[str, Any] = field(default_factory=dict)
+    """Its options."""
+    steps: int = 100
+    """Policy-gradient updates."""
+    batch: int = 32
+    """Drawings per update."""
+    learning_rate: float = 3e-5
+    """Adam's rate on the drawer's weights (small: the drawer is already trained)."""
+    kl_weight: float = 0.1
+    """β of the KL anchor to the starting drawer, per drawing."""
+    max_len: int = 40
+    """Most new rows per drawing (the battery gives the sampled drawer as many)."""
+    seed_shapes: tuple[str, ...] = ("blank",)
+    """Starts, round robin over the batch (``NAME``, ``NAME@SIZE`` or ``blank``)."""
+    seed: int = 0
+    """Seed of every draw."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch", "max_len"):
+            if getattr(self, name) < 1:
+                raise FieldError("finetune", name, f"must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise FieldError("finetune", "learning_rate", "must be > 0")
+        if not (math.isfinite(self.kl_weight) and self.kl_weight >= 0):
+            raise FieldError("finetune", "kl_weight", "must be >= 0")
+        for spec in self.seed_shapes:
+            seed_spec(spec)
+
+
+def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndarray],
+                   ended: list[bool], z: Tensor | None, labels: Tensor | None) -> Tensor:
+    """``log π(new rows | seed view)`` per drawing (normalised units; differentiable):
+    the teacher-forced decoder over ``view ⊕ new ⊕ end``, offsets of the new rows and pen
+    states of the new rows and of the end token when the drawing ended (Ha & Eck eq. 9's
+    terms, as the model's own loss)."""
+    s = model.config.scale_factor
+    rows = []
+    for v, n, e in zip(views, news, ended, strict=True):
+        full = stroke3_to_stroke5(normalise(np.concatenate([v, n]), s), end=e)
+        rows.append(full)
+    longest = max(len(r) for r in rows)
+    x5 = np.zeros((len(rows), longest, 5), dtype=np.float32)
+    x5[:, :, 4] = 1.0
+    off_mask = np.zeros((len(rows), longest), dtype=np.float32)
+    pen_mask = np.zeros((len(rows), longest), dtype=np.float32)
+    for b, (r, v, n, e) in enumerate(zip(rows, views, news, ended, strict=True)):
+        x5[b, : len(r)] = r
+        off_mask[b, len(v): len(v) + len(n)] = 1.0
+        pen_mask[b, len(v): len(v) + len(n) + int(e)] = 1.0
+    device = model.device
+    x = torch.from_numpy(x5).to(device)
+    start = torch.zeros(len(rows), 1, 5, device=device)
+    start[:, :, 2] = 1.0
+    out, _ = model.decode(torch.cat([start, x[:, :-1]], 1), model.condition(z, labels))
+    log_off = offset_log_density(out, x[..., 0], x[..., 1], model.config.num_mixture)
+    log_pen = torch.log_softmax(out[..., :3], -1).gather(-1, x[..., 2:5].argmax(-1, keepdim=True))
+    return ((log_off * torch.from_numpy(off_mask).to(device)).sum(1)
+            + (log_pen[..., 0] * torch.from_numpy(pen_mask).to(device)).sum(1))
+
+
+def finetune(model: SketchRNN, config: FinetuneConfig,
+             on_step: Callable[[int, dict[str, float]], None] | None = None) -> SketchRNN:
+    """A copy of ``model`` fine-tuned by :data:`FinetuneConfig` (the model is not changed)."""
+    policy = copy.deepcopy(model).float()
+    prior = copy.deepcopy(model).float().eval().requires_grad_(False)
+    policy.eval()  # no dropout: the sampled density is the one trained
+    opt = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad],
+                           lr=config.learning_rate)
+    reward = load_reward(config.reward, config.reward_options)
+    seeds = [seed_spec(s) for s in config.seed_shapes]
+    # a seed's class is fitted once, under the starting drawer (a blank page draws one)
+    fitted = [choose_labels(prior, s, 1, make_rng(0))[0] if has_classes(prior) and len(s)
+              else None for s in seeds]
+    cfg = policy.config
+    for step in range(config.steps):
+        gen = torch_generator(derive_seed(config.seed, step))
+        rng = make_rng(derive_seed(config.seed, step, 1))
+        which = [(step * config.batch + b) % len(seeds) for b in range(config.batch)]
+        starts = [seeds[k] for k in which]
+        labels = None
+        if has_classes(policy):
+            n_cls = len(cfg.classes)
+            labels = [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls))
+                      for k in which]
+        z = (torch.randn(config.batch, cfg.z_size, generator=gen) if cfg.conditional
+             else None)
+        drawn = sample(policy, config.batch, seed_strokes=starts, temperature=1.0,
+                       max_len=config.max_len, z=None if z is None else z.numpy(),
+                       labels=labels, generator=gen)
+        news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
+        ended = [len(n) < config.max_len for n in news]
+        scores = []
+        for d, s in zip(drawn, starts, strict=True):
+            reward.reset()
+            scores.append(float(reward(Sketch.from_strokes(d, n_seed=len(s)))))
+        views = [decoder_view(s) for s in starts]
+        lab = None if labels is None else torch.tensor(labels)
+        zt = None if z is None else z.to(policy.device)
+        logp = drawn_log_prob(policy, views, news, ended, zt, lab)
+        with torch.no_grad():
+            logp0 = drawn_log_prob(prior, views, news, ended, zt, lab)
+        r = torch.tensor(scores, dtype=torch.float32)
+        adv = r - config.kl_weight * (logp.detach() - logp0)
+        adv = adv - adv.mean()
+        loss = -(adv * logp).mean()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
+        opt.step()
+        if on_step is not None:
+            on_step(step + 1, {"reward": float(r.mean()),
+                               "kl": float((logp.detach() - logp0).mean()),
+                               "recognised": float(np.mean([x > -1.0 for x in scores]))})
+    return policy
