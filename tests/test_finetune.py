@@ -61,3 +61,33 @@ def test_finetune_moves_the_weights_repeatably(drawer):
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(FieldError, match=field):
         FinetuneConfig(**{field: value})
+
+
+def test_cli_finetune_writes_a_model_that_draws(tmp_path, runner):
+    from vinci_cli.cli import app
+
+    out = tmp_path / "tuned"
+    res = runner.invoke(app, ["finetune", "--reward", "black-pixels", "--steps", "1",
+                              "--batch", "2", "--max-len", "4", "--seed-shape", "circle",
+                              "--threads", "1", "-o", str(out)])
+    assert res.exit_code == 0, res.stderr
+    assert "fine-tuned default on black-pixels" in res.stdout
+    tuned = load_model(str(out))
+    assert tuned.config.classes == load_model("default").config.classes
+    assert tuned.metadata["finetune"]["steps"] == 1
+    res = runner.invoke(app, ["draw", "--model", f"{out}:sheep", "-o", str(tmp_path / "s.json"),
+                              "--seed", "0"])
+    assert res.exit_code == 0, res.stderr
+    # a second run into the same folder is refused in one line
+    res = runner.invoke(app, ["finetune", "--reward", "black-pixels", "--steps", "1",
+                              "-o", str(out)])
+    assert res.exit_code == 2
+    assert "--output" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_cli_finetune_bad_seed_shape_is_one_line(tmp_path, runner):
+    from vinci_cli.cli import app
+
+    res = runner.invoke(app, ["finetune", "--seed-shape", "egg@big", "-o", str(tmp_path / "x")])
+    assert res.exit_code == 2
+    assert "egg@big" in res.stderr and len(res.stderr.strip().splitlines()) == 1

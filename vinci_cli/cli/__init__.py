@@ -15,6 +15,7 @@ from vinci_cli.cli import (
     classify,
     common,
     draw,
+    finetune,
     models,
     pretrain,
     recogniser,
@@ -59,8 +60,8 @@ def root(
     common.STATE.verbose = verbose
 
 
-for module in (draw, score, models, pretrain, train, sweep, rewards, torrance, studio,
-               recogniser, classify):
+for module in (draw, score, models, pretrain, train, finetune, sweep, rewards, torrance,
+               studio, recogniser, classify):
     module.register(app)
 
 

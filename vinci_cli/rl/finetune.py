@@ -10,8 +10,9 @@ fine-tuning of generative models (Jaques et al. 2017; Ziegler et al. 2019):
     ∇J ≈ mean_b [ (A_b − mean A) · ∇ log π_θ(x_b) ],  A_b = R(x_b) − β (log π_θ − log π_0)(x_b)
 
 with ``π_0`` the frozen starting drawer and the batch mean as the baseline. Only the rows
-the policy drew count (a seed is given, not drawn). Used by
-``benchmarks/creativity_finetune.py`` (docs/creativity.md); there is no CLI command yet.
+the policy drew count (a seed is given, not drawn). ``vinci finetune`` runs it and writes
+the fine-tuned drawer as a model folder; ``benchmarks/creativity_finetune.py`` is the
+experiment (docs/creativity.md).
 """
 
 from __future__ import annotations
@@ -46,12 +47,13 @@ class FinetuneConfig:
     """The reward plugin scoring each finished drawing."""
     reward_options: dict[str, Any] = field(default_factory=dict)
     """Its options."""
-    steps: int = 100
-    """Policy-gradient updates."""
-    batch: int = 32
-    """Drawings per update."""
-    learning_rate: float = 3e-5
-    """Adam's rate on the drawer's weights (small: the drawer is already trained)."""
+    steps: int = 60
+    """Policy-gradient updates (60 × 16 drawings: 6 minutes on this 2-core CPU, and what
+    the experiment of docs/creativity.md used)."""
+    batch: int = 16
+    """Drawings per update (their mean reward is the REINFORCE baseline)."""
+    learning_rate: float = 1e-4
+    """Adam's rate on the drawer's weights; gradients are clipped to norm 1."""
     kl_weight: float = 0.1
     """β of the KL anchor to the starting drawer, per drawing."""
     max_len: int = 40

@@ -1,0 +1,94 @@
+"""``vinci finetune``: the drawer itself fine-tuned on a reward by policy gradient, anchored
+to where it started (``vinci_cli/rl/finetune.py``, docs/creativity.md)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vinci_cli.cli.common import console, field_help, step_progress
+from vinci_cli.cli.train import _seed_shapes, parse_options
+from vinci_cli.rl.finetune import FinetuneConfig
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def finetune(
+        output: Annotated[Path, typer.Option(
+            "--output", "-o", metavar="DIR", help="The new model folder (empty or new).")],
+        reward: Annotated[str, typer.Option(
+            "--reward", help="The reward each finished drawing is scored by.")] = "creative",
+        reward_opt: Annotated[list[str] | None, typer.Option(
+            "--reward-opt", metavar="KEY=VALUE", help="Reward option (repeatable).")] = None,
+        model: Annotated[str, typer.Option(
+            "--model", help="The drawer to fine-tune (store name, folder or path).")
+        ] = "default",
+        steps: Annotated[int | None, typer.Option(
+            "--steps", min=1, help=field_help(FinetuneConfig, "steps", "Updates."))] = None,
+        batch: Annotated[int | None, typer.Option(
+            "--batch", min=1, help=field_help(FinetuneConfig, "batch",
+                                               "Drawings per update."))] = None,
+        learning_rate: Annotated[float | None, typer.Option(
+            "--learning-rate", help=field_help(FinetuneConfig, "learning_rate",
+                                               "Adam's rate."))] = None,
+        kl_weight: Annotated[float | None, typer.Option(
+            "--kl-weight", help=field_help(FinetuneConfig, "kl_weight",
+                                           "β of the KL anchor to the starting drawer."))
+        ] = None,
+        max_len: Annotated[int | None, typer.Option(
+            "--max-len", min=1, help=field_help(FinetuneConfig, "max_len",
+                                                "Most new rows per drawing."))] = None,
+        seed_shape: Annotated[list[str] | None, typer.Option(
+            "--seed-shape", metavar="NAME", help="Start drawings from this seed (NAME, "
+            "NAME@SIZE or blank; repeatable, round robin).")] = None,
+        battery: Annotated[bool, typer.Option(
+            "--battery", help="Start drawings from a blank page and every Torrance battery "
+            "figure (adds to --seed-shape).")] = False,
+        seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every draw.")] = 0,
+        threads: Annotated[int | None, typer.Option(
+            "--threads", min=1, help="torch CPU threads (default: torch's).")] = None,
+    ) -> None:
+        """Fine-tune the drawer on a reward (REINFORCE with a KL anchor); writes a model."""
+        import dataclasses
+
+        import torch
+
+        from vinci_cli import folders
+        from vinci_cli.model.store import load_model
+        from vinci_cli.rl.finetune import finetune as run
+
+        folders.check(output, folders.MODEL, option="--output")
+        given = {"reward": reward, "steps": steps, "batch": batch,
+                 "learning_rate": learning_rate, "kl_weight": kl_weight, "max_len": max_len,
+                 "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
+                 "reward_options": parse_options(reward_opt) if reward_opt else None}
+        config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
+        if threads is not None:
+            torch.set_num_threads(threads)
+        drawer = load_model(model)
+        t0 = time.perf_counter()
+        with step_progress("finetune", "reward {task.fields[reward]}  recognised "
+                           "{task.fields[recognised]}", tty_only=False) as progress:
+            task = progress.add_task("finetune", total=config.steps, reward="-",
+                                     recognised="-")
+
+            def on_step(step: int, st: dict[str, float]) -> None:
+                progress.update(task, completed=step, reward=f"{st['reward']:+.3f}",
+                                recognised=f"{st['recognised']:.0%}")
+
+            tuned = run(drawer, config, on_step)
+        took = time.perf_counter() - t0
+        tuned.metadata = {**tuned.metadata, "name": output.name,
+                          "finetuned_by": "vinci " + shlex.join(sys.argv[1:]),
+                          "finetune": {k: v for k, v in dataclasses.asdict(config).items()
+                                       if k != "reward_options"}, "finetune_s": round(took, 1)}
+        tuned.save(output)
+        folders.mark(output, folders.MODEL)
+        console.print(f"fine-tuned {model} on {reward} in {took:.0f} s ({config.steps} "
+                      f"updates × {config.batch} drawings) → {output}; draw with vinci draw "
+                      f"--model {output}", markup=False)
