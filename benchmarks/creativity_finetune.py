@@ -34,7 +34,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     from vinci_cli.creativity import run as battery_run
     from vinci_cli.creativity import subjects
-    from vinci_cli.creativity.items import SEED_SIZE, battery
+    from vinci_cli.creativity.items import battery, battery_starts
     from vinci_cli.creativity.judge import RecogniserJudge
     from vinci_cli.creativity.measures import ScoringConfig
     from vinci_cli.creativity.recogniser import load_recogniser
@@ -43,7 +43,7 @@ def main() -> None:
 
     out = Path(args.out)
     judge = RecogniserJudge(load_recogniser())
-    starts = ("blank", *(f"{i.shape}@{SEED_SIZE:g}" for i in battery("B")))
+    starts = battery_starts()
     per_seed, text = [], []
     for seed in args.seeds:
         cfg = FinetuneConfig(steps=args.steps, batch=args.batch, learning_rate=args.lr,

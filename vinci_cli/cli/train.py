@@ -68,11 +68,9 @@ def _seed_shapes(names: list[str] | None, battery: bool) -> tuple[str, ...] | No
     figures as ``NAME@SIZE`` specs (written out, so config.json shows what was used)."""
     shapes = list(names or [])
     if battery:
-        from vinci_cli.creativity.items import SEED_SIZE
-        from vinci_cli.creativity.items import battery as battery_items
-        from vinci_cli.sketch.shapes import BLANK
+        from vinci_cli.creativity.items import battery_starts
 
-        shapes += [BLANK] + [f"{i.shape}@{SEED_SIZE:g}" for i in battery_items("B")]
+        shapes += battery_starts()
     return tuple(shapes) if shapes else None
 
 

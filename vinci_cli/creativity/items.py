@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vinci_cli.errors import InputError
-from vinci_cli.sketch.shapes import seed_shape
+from vinci_cli.sketch.shapes import BLANK, seed_shape
 from vinci_cli.sketch.strokes import stroke3_to_polylines
 
 ACTIVITIES = ("construction", "completion", "repeated")
@@ -138,6 +138,12 @@ def battery(form: str = "B") -> list[Item]:
         )
     )
     return items
+
+
+def battery_starts(form: str = "B") -> tuple[str, ...]:
+    """Seed specs of a blank page and every figure of ``form`` at the size the battery draws
+    it (``NAME@SIZE``): where training episodes start (``vinci train --battery``)."""
+    return (BLANK, *(f"{i.shape}@{SEED_SIZE:g}" for i in battery(form)))
 
 
 def find_item(name: str, form: str = "B") -> Item:

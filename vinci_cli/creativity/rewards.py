@@ -22,7 +22,7 @@ import numpy as np
 from vinci_cli.creativity import bank as classify
 from vinci_cli.creativity import measures
 from vinci_cli.creativity.bank import Classification
-from vinci_cli.creativity.items import SEED_SIZE, battery, find_item
+from vinci_cli.creativity.items import battery_starts, find_item
 from vinci_cli.creativity.reward_judge import (
     OPTIONS_HELP,
     JudgeSpec,
@@ -36,7 +36,6 @@ from vinci_cli.model import store
 from vinci_cli.model.classes import all_classes, choose_labels, has_classes
 from vinci_cli.model.sampling import sample
 from vinci_cli.seeding import torch_generator
-from vinci_cli.sketch.shapes import BLANK
 from vinci_cli.sketch.strokes import as_stroke3, concat
 
 EMPTY = -1.0
@@ -268,11 +267,6 @@ class Novelty:
         return novel if v.recognised else EMPTY
 
 
-def _battery_starts() -> tuple[str, ...]:
-    """A blank page and every Form B figure at the size the battery draws it."""
-    return (BLANK, *(f"{i.shape}@{SEED_SIZE:g}" for i in battery("B")))
-
-
 @_shared_options
 class Creative:
     """creative: recognisable and novel at once (harmonic mean or product of the two)."""
@@ -286,7 +280,7 @@ class Creative:
                 "max_strokes": 40, "reward_mode": "delta"},
         "ddpg": {"actor": "head", "dec_rnn_size": 384, "num_mixture": 20,
                  "anchor_weight": 3.0, "offset_l2": 0.0, "noise_offset_sigma": 0.05},
-        "train": {"actor_init": "default", "seed_shapes": _battery_starts()},
+        "train": {"actor_init": "default", "seed_shapes": battery_starts()},
     }
     description = (
         "2*H(r, n) - 1 with r the judge's margin (for target, if given) and n the "

@@ -18,8 +18,6 @@ reads them. Densities are over pixel offsets (the units of ``vinci score``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -34,14 +32,7 @@ def mixture_step(log_w: NDArray[np.float64], nll: NDArray[np.float64]
     """One step of a uniform mixture: ``(log p(x_t | x_<t), log w')`` from the components'
     unnormalised log weights ``log w_c = log p(x_<t | c)`` and their NLLs of ``x_t``."""
     joint = log_w - nll
-    return _logsumexp(joint) - _logsumexp(log_w), joint
-
-
-def _logsumexp(a: NDArray[np.float64]) -> float:
-    top = float(a.max())
-    if not math.isfinite(top):
-        return top
-    return top + math.log(float(np.exp(a - top).sum()))
+    return float(np.logaddexp.reduce(joint) - np.logaddexp.reduce(log_w)), joint
 
 
 class StrokePrior:

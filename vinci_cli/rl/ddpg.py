@@ -188,12 +188,7 @@ class Actor(nn.Module):
         m, hidden = config.num_mixture, config.dec_rnn_size
         self.num_mixture = m
         self.cell = _DecoderCell(z_size, STROKE_DIM + z_size, hidden, gen)
-        bh = 1.0 / math.sqrt(hidden)
-        self.w_out = nn.Parameter(_uniform((hidden, 3 + 3 * m), bh, gen))
-        b = _uniform((3 + 3 * m,), bh, gen)
-        b[2] += config.pen_end_bias
-        self.b_out = nn.Parameter(b)
-        self.register_buffer("offset_scale", torch.tensor(float(config.offset_scale)))
+        _add_stroke_head(self, hidden, config, gen)
 
     def forward(self, obs: Tensor) -> Tensor:
         return self.act_and_preact(obs)[0]
@@ -204,6 +199,19 @@ class Actor(nn.Module):
         z, prev = obs[:, : self.z_size], obs[:, self.z_size :]
         out = torch.addmm(self.b_out, self.cell(z, torch.cat((prev, z), dim=1)), self.w_out)
         return _greedy_stroke(out, self.num_mixture, self.offset_scale)
+
+
+def _add_stroke_head(net: nn.Module, hidden: int, config: DDPGConfig,
+                     gen: torch.Generator) -> None:
+    """The MDN rows a deterministic stroke needs, ``w_out``/``b_out`` (pen-end logit biased
+    by ``pen_end_bias``), and the offset squash ``offset_scale``: shared by both actors."""
+    m = config.num_mixture
+    bh = 1.0 / math.sqrt(hidden)
+    net.w_out = nn.Parameter(_uniform((hidden, 3 + 3 * m), bh, gen))
+    b = _uniform((3 + 3 * m,), bh, gen)
+    b[2] += config.pen_end_bias
+    net.b_out = nn.Parameter(b)
+    net.register_buffer("offset_scale", torch.tensor(float(config.offset_scale)))
 
 
 def _greedy_stroke(out: Tensor, m: int, offset_scale: Tensor) -> tuple[Tensor, Tensor]:
@@ -235,12 +243,7 @@ class HeadActor(nn.Module):
                              "encoder='drawer' with a drawer of that size)")
         self.num_mixture = m
         self.w_res = nn.Parameter(torch.zeros(z_size + STROKE_DIM, hidden))
-        bh = 1.0 / math.sqrt(hidden)
-        self.w_out = nn.Parameter(_uniform((hidden, 3 + 3 * m), bh, gen))
-        b = _uniform((3 + 3 * m,), bh, gen)
-        b[2] += config.pen_end_bias
-        self.b_out = nn.Parameter(b)
-        self.register_buffer("offset_scale", torch.tensor(float(config.offset_scale)))
+        _add_stroke_head(self, hidden, config, gen)
 
     def forward(self, obs: Tensor) -> Tensor:
         return self.act_and_preact(obs)[0]
