@@ -31,9 +31,10 @@ SEED_EPSILON = 2.0
 Quick, Draw!'s own simplification (its drawings, and so the teachers' and the default
 drawer's training data, have rows of ~30 px). A seed figure of densely sampled points (the
 battery's 49-row egg) otherwise looks to the decoder like a long finished drawing, and it
-ends at once: the default drawer added nothing to 6 of the battery's 11 figures at τ 0.5,
-and strokes to all 11 once the seed is simplified. The pen ends where the seed ends either
-way (RDP keeps every stroke's end points); the returned sketch keeps the seed as drawn."""
+ends at once: 9 of 44 of the default drawer's τ 0.5 continuations of the battery's figures
+added nothing, 0 of 44 once the seed is simplified (benchmarks/drawer_sampling.py). The
+pen ends where the seed ends either way (RDP keeps every stroke's end points); the returned
+sketch keeps the seed as drawn."""
 
 
 def decoder_view(seed: np.ndarray, epsilon: float = SEED_EPSILON) -> np.ndarray:

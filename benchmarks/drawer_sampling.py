@@ -1,0 +1,67 @@
+"""Two sampling checks of the embedded drawer (docs/pretrain.md, docs/benchmarks.md).
+
+1. Blank page, per class, 32 samples at τ 0.5 with z drawn from N(0, s²·I) for each
+   ``--z-scales`` s: the share the recogniser calls its class (does a narrower z prior make
+   the drawings more recognisable?).
+2. Continuing the battery's figures (Form B, 4 samples each at τ 0.5, 60 new rows at most)
+   as before the decoder view (seed and class fit read as drawn), with only the class fit
+   on the view, and as now (both RDP-simplified, ``SEED_EPSILON``): the figures that get
+   any new rows, the samples that add nothing, and the mean rows.
+
+    python benchmarks/drawer_sampling.py
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--z-scales", type=float, nargs="+", default=[0.0, 0.5, 1.0])
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from vinci_cli.creativity.items import battery
+    from vinci_cli.creativity.recogniser import load_recogniser
+    from vinci_cli.model.classes import choose_labels, fit_labels
+    from vinci_cli.model.sampling import SEED_EPSILON, sample
+    from vinci_cli.model.store import load_model
+    from vinci_cli.seeding import torch_generator
+
+    model, rec = load_model("default"), load_recogniser()
+    classes = list(model.config.classes)
+    for s in args.z_scales:
+        shares = []
+        for i, c in enumerate(classes):
+            z = torch.randn(32, model.config.z_size, generator=torch.Generator().manual_seed(
+                1000 + i)) * s
+            drawn = sample(model, 32, temperature=0.5, z=z.numpy(), labels=i,
+                           generator=torch_generator(i))
+            shares.append(np.mean([v.label == c and v.recognized for v in rec.classify(drawn)]))
+        print(f"z scale {s}: recognised as its class {np.mean(shares):.1%} (mean of "
+              f"{len(classes)} classes)")
+    # before the decoder view: the seed and its class fit both read as drawn
+    for name, eps, raw_fit in (("as drawn, class fit as drawn (before)", 0.0, True),
+                               ("as drawn, class fit on the view", 0.0, False),
+                               ("decoder view (now)", SEED_EPSILON, False)):
+        added, rows = 0, []
+        for item in battery("B"):
+            labels = ([fit_labels(model, item.seed)] * 4 if raw_fit else
+                      choose_labels(model, item.seed, 4, np.random.default_rng(0)))
+            drawn = sample(model, 4, seed_strokes=item.seed, temperature=0.5, labels=labels,
+                           max_len=60, generator=torch_generator(0), seed_epsilon=eps)
+            new = [len(d) - len(item.seed) for d in drawn]
+            added += any(new)
+            rows += new
+        empty = sum(n == 0 for n in rows)
+        print(f"seed {name}: {empty} of {len(rows)} samples add nothing; {added} of "
+              f"{len(battery('B'))} figures get new rows; mean {np.mean(rows):.1f} new rows")
+
+
+if __name__ == "__main__":
+    main()
