@@ -362,17 +362,21 @@ def test_quickdraw_names() -> None:
     assert rt.quickdraw_name("diving_board") == "diving board"
 
 
-@pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight"])
+@pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
+                                  "per-class", "channels", "channels-count", "hidden"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
             str(tmp_path), "-o", str(tmp_path / "out")]
     extra = {"threads0": ["--threads", "0"], "epochs0": ["--epochs", "0"], "no-data": [],
-             "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"]}[case]
+             "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"],
+             "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
+             "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
-            "style": "--style", "none-weight": "--none-weight"}[case]
+            "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
+            "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -391,3 +395,28 @@ def test_training_in_quickdraw_style_with_a_none_weight(tmp_path: Path) -> None:
     assert loaded.metadata["training"]["config"]["none_weight"] == 0.5
     with pytest.raises(InputError, match="none_weight"):
         rt.TrainConfig(none_weight=0)
+
+
+def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRunner,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    data, neg = _toy_data(tmp_path)
+    seen: dict[str, rt.TrainConfig] = {}
+
+    def fake_train(_data, _neg, _out, config, **_kw):
+        seen["config"] = config
+        return _tiny()
+
+    monkeypatch.setattr(rt, "load_teachers", lambda _paths: data)
+    monkeypatch.setattr(rt, "load_negatives", lambda *_a: neg)
+    monkeypatch.setattr(rt, "train", fake_train)
+    result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
+                                 str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
+                                 "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3"])
+    assert result.exit_code == 0, result.output
+    config = seen["config"]
+    assert (config.per_class, config.epochs) == (7, 3)
+    assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
+    result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
+                                 str(tmp_path), "-o", str(tmp_path / "o2")])
+    assert result.exit_code == 0, result.output
+    assert seen["config"] == rt.TrainConfig()

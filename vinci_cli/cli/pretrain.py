@@ -161,6 +161,57 @@ def register(app: typer.Typer) -> None:
             f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "
             f"samples of {len(data.classes)} classes in {out}", markup=False)
 
+    @app.command("pretrain-latents")
+    def pretrain_latents_cmd(
+        model: Annotated[
+            Path, typer.Option("--model", metavar="DIR", help="The trained VAE's model folder; "
+                               "latents.safetensors is written into it.")
+        ],
+        data: Annotated[
+            Path, typer.Option("--data", metavar="FILE.npz",
+                               help="Labelled set whose drawings are encoded (vinci "
+                               "pretrain-data).")
+        ],
+        per_class: Annotated[
+            int, typer.Option(help="Drawings encoded per class (drawn at random).")
+        ] = 256,
+        split: Annotated[
+            str, typer.Option(help="Split of --data to encode: train, valid or test.")
+        ] = "train",
+        seed: Annotated[int, typer.Option(help="Seeds which drawings are encoded.")] = 0,
+    ) -> None:
+        """Store the posterior means of drawings in a VAE's folder: blank-page drawings then
+        decode one of them instead of a prior draw (docs/pretrain.md)."""
+        import json
+
+        from vinci_cli.fileio import write_json
+        from vinci_cli.model.latents import LATENTS_FILE, fit_from_labelled, save_latents
+        from vinci_cli.model.sketch_rnn import CONFIG_FILE, SketchRNN
+        from vinci_cli.seeding import make_rng
+        from vinci_cli.sketch.labelled import load_labelled
+
+        if per_class < 1:
+            raise InputError(f"--per-class must be at least 1, got {per_class}")
+        if split not in ("train", "valid", "test"):
+            raise InputError(f"--split must be train, valid or test, got {split!r}")
+        vae = SketchRNN.load(model)
+        if vae.encoder is None:
+            raise InputError(f"--model {model}: a decoder-only model has no latent space")
+        labelled = load_labelled(data)
+        try:
+            bank = fit_from_labelled(vae, labelled, per_class, make_rng(seed), split)
+        except ValueError as exc:
+            raise InputError(f"--data {data}: {exc}") from None
+        # Only the bank and the config's note change: the weights stay byte for byte.
+        save_latents(model, bank)
+        doc = json.loads((model / CONFIG_FILE).read_text(encoding="utf-8"))
+        doc.setdefault("metadata", {})["latents"] = {
+            "data": data.name, "split": split, "per_class": per_class, "seed": seed,
+            "codes": len(bank.codes)}
+        write_json(model / CONFIG_FILE, doc)
+        console.print(f"{len(bank.codes)} latent codes of {len(labelled.classes)} classes in "
+                      f"{model / LATENTS_FILE}", markup=False)
+
     @app.command("pretrain", cls=_PretrainCommand)
     def pretrain_cmd(
         run_dir: Annotated[

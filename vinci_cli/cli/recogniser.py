@@ -44,6 +44,13 @@ def train(
                                       "or this training's with --resume).")],
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs. [default: 9]")] = None,
+    per_class: Annotated[int | None, typer.Option(
+        help="Teacher samples of each class per epoch. [default: 1000]")] = None,
+    channels: Annotated[str | None, typer.Option(
+        help="The four convolutions' channels, comma-separated. [default: 24,48,96,128]"
+    )] = None,
+    hidden: Annotated[int | None, typer.Option(
+        help="Units of the hidden layer. [default: 128]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -75,12 +82,25 @@ def train(
     torch.set_num_threads(threads)
     from vinci_cli.creativity.recogniser import NetConfig
 
+    net_kw: dict[str, Any] = {"style": style}
+    if channels is not None:
+        try:
+            net_kw["channels"] = tuple(int(c) for c in channels.split(","))
+        except ValueError:
+            raise InputError(f"--channels must be 4 comma-separated integers, got "
+                             f"{channels!r}") from None
+    if hidden is not None:
+        net_kw["hidden"] = hidden
     try:
-        net = NetConfig(style=style)
+        net = NetConfig(**net_kw)
     except InputError as exc:
-        raise InputError(f"--style: {exc}") from None
-    config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
-                            **({} if epochs is None else {"epochs": epochs}))
+        raise InputError(f"--style/--channels/--hidden: {exc}") from None
+    given = {"epochs": epochs, "per_class": per_class}
+    try:
+        config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
+                                **{k: v for k, v in given.items() if v is not None})
+    except InputError as exc:
+        raise InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}") from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers = rt.load_teachers(data)

@@ -37,7 +37,9 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
     if not 0 <= index < len(cfg.classes):
         raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
     emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
-    return _bind_embedding(model, emb, cfg.classes[index])
+    bound = _bind_embedding(model, emb, cfg.classes[index])
+    bound.latents = None if model.latents is None else model.latents.of_class(index)
+    return bound
 
 
 @torch.no_grad()
@@ -49,7 +51,9 @@ def bind_mean_class(model: SketchRNN) -> SketchRNN:
     if not model.config.classes:
         raise ValueError("this model has no classes to average")
     emb = model.class_embedding.weight.mean(dim=0)  # type: ignore[union-attr]
-    return _bind_embedding(model, emb, "mean of classes")
+    bound = _bind_embedding(model, emb, "mean of classes")
+    bound.latents = None if model.latents is None else model.latents.pooled()
+    return bound
 
 
 def _bind_embedding(model: SketchRNN, emb: torch.Tensor, name: str) -> SketchRNN:

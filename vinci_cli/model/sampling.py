@@ -122,7 +122,9 @@ def sample(
     followed by at most ``max_len`` new rows (default ``config.max_seq_len``); each sketch
     stops at its own end token (not included). ``temperature`` τ follows sketch-rnn-js
     (σ·√τ, softmax of π and pen at 0.5 + 0.5τ); ``greedy`` takes modes instead.
-    Conditional models use ``z`` (``(z_size,)`` or ``(n, z_size)``) or a prior draw;
+    Conditional models use ``z`` (``(z_size,)`` or ``(n, z_size)``), else a code of the
+    sketch's class from the model's latent bank (:mod:`vinci_cli.model.latents`), else a
+    prior draw;
     class-conditional ones need ``labels``, one class index per sketch (or one for all).
     ``generator`` is a CPU ``torch.Generator``: all noise of sketch ``b`` is drawn as row
     ``b`` of one uniform block, so sketch 0 of a batch equals a batch of one with the same
@@ -147,9 +149,22 @@ def sample(
     noise = torch.rand(n, 4 * max_len + z_noise, generator=generator, dtype=torch.float64)
     noise = noise.to(device=device, dtype=torch.float32)
 
+    lab: Tensor | None = None
+    if cfg.classes:
+        if labels is None:
+            raise ValueError("a class-conditional model needs a class per sketch (labels)")
+        lab = torch.as_tensor(np.broadcast_to(np.asarray(labels, dtype=np.int64), (n,)).copy())
+        if lab.min() < 0 or lab.max() >= len(cfg.classes):
+            raise ValueError(f"labels must be class indices in 0..{len(cfg.classes) - 1}")
+    elif labels is not None:
+        raise ValueError("this model has no classes; labels are not used")
+
     zt: Tensor | None = None
     if cfg.conditional:
-        if z is None:
+        if z is None and model.latents is not None:
+            # Ex-post density estimation (model/latents.py): a posterior mean of the class.
+            zt = model.latents.pick(noise[:, 4 * max_len], lab).to(device)
+        elif z is None:
             zt = _box_muller(
                 noise[:, 4 * max_len : 4 * max_len + cfg.z_size], noise[:, -cfg.z_size :]
             )[0]
@@ -159,15 +174,8 @@ def sample(
                 zt = zt.expand(n, -1)
             if tuple(zt.shape) != (n, cfg.z_size):
                 raise ValueError(f"z must have shape ({cfg.z_size},) or ({n}, {cfg.z_size})")
-    if cfg.classes:
-        if labels is None:
-            raise ValueError("a class-conditional model needs a class per sketch (labels)")
-        lab = torch.as_tensor(np.broadcast_to(np.asarray(labels, dtype=np.int64), (n,)).copy())
-        if lab.min() < 0 or lab.max() >= len(cfg.classes):
-            raise ValueError(f"labels must be class indices in 0..{len(cfg.classes) - 1}")
+    if lab is not None:
         zt = model.condition(zt, lab.to(device))
-    elif labels is not None:
-        raise ValueError("this model has no classes; labels are not used")
     step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
 
     seed_len = torch.tensor([len(s) for s in views], device=device)

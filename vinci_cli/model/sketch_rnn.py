@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_bytes, write_json
+from vinci_cli.model.latents import LATENTS_FILE, LatentBank, load_latents, save_latents
 from vinci_cli.model.lstm import (
     LNParams,
     LSTMCell,
@@ -309,6 +310,9 @@ class SketchRNN(nn.Module):
         self.config = config or SketchRNNConfig()
         self.metadata: dict[str, Any] = dict(metadata or {})
         """Free-form provenance (name, source, training notes); saved in config.json."""
+        self.latents: LatentBank | None = None
+        """Posterior means to draw z from instead of the prior (:mod:`vinci_cli.model.latents`);
+        saved beside the weights."""
         self.encoder = Encoder(self.config, init=False) if self.config.conditional else None
         self.decoder = Decoder(self.config, init=False)
         self.class_embedding = (
@@ -537,7 +541,8 @@ class SketchRNN(nn.Module):
         float16: bool = False,
         metadata: dict[str, Any] | None = None,
     ) -> Path:
-        """Write ``model.safetensors`` + ``config.json`` into ``directory`` (atomic files).
+        """Write ``model.safetensors`` (+ ``latents.safetensors`` when the model has a latent
+        bank) + ``config.json`` into ``directory`` (atomic files).
 
         ``float16`` stores the weights at half precision (loaded back as float32).
         The config is written last, so a directory with a config always has its weights.
@@ -549,6 +554,10 @@ class SketchRNN(nn.Module):
         }
         meta = {**self.metadata, **(metadata or {})}
         write_bytes(out / WEIGHTS_FILE, st_save(tensors, metadata={"format": FORMAT_NAME}))
+        if self.latents is not None:
+            save_latents(out, self.latents)
+        elif (out / LATENTS_FILE).exists():
+            (out / LATENTS_FILE).unlink()  # a stale bank must not pair with new weights
         write_json(
             out / CONFIG_FILE,
             {
@@ -609,6 +618,8 @@ class SketchRNN(nn.Module):
                 raise ModelFormatError(f"{w_path}: {key} holds NaN or infinite values")
             tensors[key] = t
         model.load_state_dict(tensors)
+        if config.conditional:
+            model.latents = load_latents(path, config.z_size, len(config.classes))
         model.eval()
         return model.to(device)
 
