@@ -133,7 +133,7 @@ def test_a_bad_bank_is_a_format_error_naming_the_file(case: str, tmp_path: Path)
         codes = np.zeros((3, 5 if case == "z-size" else 4), np.float32)
         labels = np.array([0, 1, 2] if case == "z-size" else [0, 1, 1])
         L.save_latents(tmp_path / "m", L.LatentBank(codes, labels))
-    with pytest.raises(ModelFormatError, match="latents.safetensors"):
+    with pytest.raises(ModelFormatError, match=r"latents\.safetensors"):
         SketchRNN.load(tmp_path / "m")
 
 
