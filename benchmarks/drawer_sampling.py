@@ -1,14 +1,17 @@
-"""Two sampling checks of the embedded drawer (docs/pretrain.md, docs/benchmarks.md).
+"""Sampling checks of the embedded drawer (docs/pretrain.md, docs/benchmarks.md).
 
 1. Blank page, per class, 32 samples at τ 0.5 with z drawn from N(0, s²·I) for each
-   ``--z-scales`` s: the share the recogniser calls its class (does a narrower z prior make
-   the drawings more recognisable?).
+   ``--z-scales`` s, and from the model's latent bank (posterior means, model/latents.py;
+   with ``--bank-data FILE.npz ...`` also from banks of 256 drawings a class fitted on each
+   labelled set): the share the recogniser calls its class.
 2. Continuing the battery's figures (Form B, 4 samples each at τ 0.5, 60 new rows at most)
    as before the decoder view (seed and class fit read as drawn), with only the class fit
    on the view, and as now (both RDP-simplified, ``SEED_EPSILON``): the figures that get
    any new rows, the samples that add nothing, and the mean rows.
+3. Continuing the battery's figures, 32 samples each at τ 0.5 (40 new rows at most), z
+   from the latent bank and from the prior N(0, I): the share recognised (any class).
 
-    python benchmarks/drawer_sampling.py
+    python benchmarks/drawer_sampling.py [--bank-data runs/teachers-qd.npz ...]
 """
 
 from __future__ import annotations
@@ -22,29 +25,46 @@ import torch
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--z-scales", type=float, nargs="+", default=[0.0, 0.5, 1.0])
+    ap.add_argument("--bank-data", type=str, nargs="*", default=[])
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from vinci_cli.creativity.items import battery
+    from vinci_cli.creativity.items import battery, battery_starts
     from vinci_cli.creativity.recogniser import load_recogniser
     from vinci_cli.model.classes import choose_labels, fit_labels
+    from vinci_cli.model.latents import fit_from_labelled
     from vinci_cli.model.sampling import SEED_EPSILON, sample
     from vinci_cli.model.store import load_model
-    from vinci_cli.seeding import torch_generator
+    from vinci_cli.seeding import make_rng, torch_generator
+    from vinci_cli.sketch.labelled import load_labelled
+    from vinci_cli.sketch.shapes import seed_spec
 
     model, rec = load_model("default"), load_recogniser()
     classes = list(model.config.classes)
-    for s in args.z_scales:
+    bank = model.latents
+
+    def blank_share(z_scale: float | None) -> float:
         shares = []
         for i, c in enumerate(classes):
-            z = torch.randn(32, model.config.z_size, generator=torch.Generator().manual_seed(
-                1000 + i)) * s
-            drawn = sample(model, 32, temperature=0.5, z=z.numpy(), labels=i,
+            z = None
+            if z_scale is not None:
+                z = (torch.randn(32, model.config.z_size, generator=torch.Generator(
+                    ).manual_seed(1000 + i)) * z_scale).numpy()
+            drawn = sample(model, 32, temperature=0.5, z=z, labels=i,
                            generator=torch_generator(i))
             shares.append(np.mean([v.label == c and v.recognized for v in rec.classify(drawn)]))
-        print(f"z scale {s}: recognised as its class {np.mean(shares):.1%} (mean of "
+        return float(np.mean(shares))
+
+    for s in args.z_scales:
+        print(f"z ~ N(0, {s}²I): recognised as its class {blank_share(s):.1%} (mean of "
               f"{len(classes)} classes)")
+    if bank is not None:
+        print(f"z from the model's latent bank: {blank_share(None):.1%}")
+    for path in args.bank_data:
+        model.latents = fit_from_labelled(model, load_labelled(path), 256, make_rng(0))
+        print(f"z from a bank of 256 a class of {path}: {blank_share(None):.1%}")
+    model.latents = bank
     # before the decoder view: the seed and its class fit both read as drawn
     for name, eps, raw_fit in (("as drawn, class fit as drawn (before)", 0.0, True),
                                ("as drawn, class fit on the view", 0.0, False),
@@ -61,6 +81,18 @@ def main() -> None:
         empty = sum(n == 0 for n in rows)
         print(f"seed {name}: {empty} of {len(rows)} samples add nothing; {added} of "
               f"{len(battery('B'))} figures get new rows; mean {np.mean(rows):.1f} new rows")
+    figures = [seed_spec(s) for s in battery_starts() if s != "blank"]
+    for name, latents in (("latent bank", bank), ("prior N(0, I)", None)):
+        model.latents = latents
+        seen = []
+        for i, fig in enumerate(figures):
+            labels = choose_labels(model, fig, 32, make_rng(i))
+            drawn = sample(model, 32, seed_strokes=fig, labels=labels, temperature=0.5,
+                           max_len=40, generator=torch_generator(i))
+            seen += [v.recognized for v in rec.classify(drawn)]
+        print(f"battery continuations, z from the {name}: {np.mean(seen):.1%} of {len(seen)} "
+              "recognised")
+    model.latents = bank
 
 
 if __name__ == "__main__":

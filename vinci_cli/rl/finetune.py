@@ -130,8 +130,12 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
             n_cls = len(cfg.classes)
             labels = [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls))
                       for k in which]
-        z = (torch.randn(config.batch, cfg.z_size, generator=gen) if cfg.conditional
-             else None)
+        z = None
+        if cfg.conditional and policy.latents is not None:  # as sample() draws a blank page
+            u = torch.rand(config.batch, generator=gen, dtype=torch.float64)
+            z = policy.latents.pick(u, None if labels is None else torch.tensor(labels))
+        elif cfg.conditional:
+            z = torch.randn(config.batch, cfg.z_size, generator=gen)
         drawn = sample(policy, config.batch, seed_strokes=starts, temperature=1.0,
                        max_len=config.max_len, z=None if z is None else z.numpy(),
                        labels=labels, generator=gen)
