@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from vinci_cli.errors import FieldError
+from vinci_cli.errors import FieldError, InputError
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.store import load_model
 from vinci_cli.rl.finetune import FinetuneConfig, drawn_log_prob, finetune
 from vinci_cli.seeding import torch_generator
+from vinci_cli.sketch.shapes import seed_spec
 
 
 @pytest.fixture(scope="module")
@@ -56,11 +57,42 @@ def test_finetune_moves_the_weights_repeatably(drawer):
     assert torch.equal(drawer.decoder.output.weight.float(), w0)  # the input is untouched
 
 
+def test_finetune_keeps_the_best_held_out_evaluation(drawer):
+    from vinci_cli.rewards.registry import load_reward
+    from vinci_cli.rl.finetune import _evaluate, _fit
+
+    cfg = FinetuneConfig(reward="black-pixels", steps=4, batch=4, max_len=8,
+                         seed_shapes=("blank",), learning_rate=3e-3, eval_every=2,
+                         eval_shapes=("circle", "blank"), eval_samples=2)
+    seen: dict[int, float] = {}
+    tuned = finetune(drawer, cfg, lambda step, st: seen.update(
+        {step: st["eval"]} if "eval" in st else {}))
+    assert sorted(seen) == [2, 4]
+    held = [seed_spec(s) for s in cfg.eval_shapes]
+    reward = load_reward("black-pixels", {})
+    start = _evaluate(drawer, reward, held, _fit(drawer, held), cfg)
+    scores = {0: start, **seen}
+    best = max(scores, key=lambda k: (scores[k], -k))
+    chosen = tuned.metadata["finetune_selected"]
+    assert chosen["step"] == best
+    assert _evaluate(tuned, reward, held, _fit(drawer, held), cfg) == pytest.approx(
+        scores[best], abs=1e-6)
+    # without an evaluation the last update is returned and nothing is noted
+    last = finetune(drawer, FinetuneConfig(**{**cfg.__dict__, "eval_every": 0}))
+    assert "finetune_selected" not in last.metadata
+
+
 @pytest.mark.parametrize("field,value", [("steps", 0), ("kl_weight", -1.0),
-                                         ("learning_rate", 0.0)])
+                                         ("learning_rate", 0.0), ("eval_every", -1),
+                                         ("eval_shapes", ("egg@big",)),
+                                         ("eval_samples", 0), ("eval_temperature", 0.0)])
 def test_bad_settings_name_the_field(field, value):
-    with pytest.raises(FieldError, match=field):
+    with pytest.raises((FieldError, InputError), match=field if field != "eval_shapes"
+                       else "egg@big"):
         FinetuneConfig(**{field: value})
+    if field == "eval_every":
+        with pytest.raises(FieldError, match="eval_shapes"):
+            FinetuneConfig(eval_every=2)
 
 
 def test_cli_finetune_writes_a_model_that_draws(tmp_path, runner):
@@ -91,3 +123,21 @@ def test_cli_finetune_bad_seed_shape_is_one_line(tmp_path, runner):
     res = runner.invoke(app, ["finetune", "--seed-shape", "egg@big", "-o", str(tmp_path / "x")])
     assert res.exit_code == 2
     assert "egg@big" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_cli_finetune_with_battery_evaluates_on_form_a(tmp_path, runner):
+    from vinci_cli.cli import app
+    from vinci_cli.creativity.items import battery_starts
+
+    out = tmp_path / "tuned"
+    res = runner.invoke(app, ["finetune", "--reward", "black-pixels", "--steps", "2",
+                              "--batch", "2", "--max-len", "3", "--battery", "--eval-every",
+                              "1", "--threads", "1", "-o", str(out)])
+    assert res.exit_code == 0, res.stderr
+    assert "held-out reward" in res.stdout and "kept update" in res.stdout
+    meta = load_model(str(out)).metadata
+    assert tuple(meta["finetune"]["eval_shapes"]) == battery_starts("A")
+    assert set(battery_starts("A")) != set(battery_starts("B"))
+    assert meta["finetune_selected"]["step"] in (0, 1, 2)
+    res = runner.invoke(app, ["finetune", "--eval-every", "2", "-o", str(tmp_path / "y")])
+    assert res.exit_code == 2 and "eval_shapes" in res.stderr

@@ -49,6 +49,13 @@ def register(app: typer.Typer) -> None:
         battery: Annotated[bool, typer.Option(
             "--battery", help="Start drawings from a blank page and every Torrance battery "
             "figure (adds to --seed-shape).")] = False,
+        eval_every: Annotated[int | None, typer.Option(
+            "--eval-every", min=0, help=field_help(
+                FinetuneConfig, "eval_every", "Evaluate every N updates and keep the best."))
+        ] = None,
+        eval_shape: Annotated[list[str] | None, typer.Option(
+            "--eval-shape", metavar="NAME", help="A held-out evaluation start (repeatable; "
+            "with --battery and none given: a blank page and Form A's figures).")] = None,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every draw.")] = 0,
         threads: Annotated[int | None, typer.Option(
             "--threads", min=1, help="torch CPU threads (default: torch's).")] = None,
@@ -66,7 +73,8 @@ def register(app: typer.Typer) -> None:
         given = {"reward": reward, "steps": steps, "batch": batch,
                  "learning_rate": learning_rate, "kl_weight": kl_weight, "max_len": max_len,
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
-                 "reward_options": parse_options(reward_opt) if reward_opt else None}
+                 "reward_options": parse_options(reward_opt) if reward_opt else None,
+                 "eval_every": eval_every, "eval_shapes": _eval_shapes(eval_shape, battery)}
         config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
         if threads is not None:
             torch.set_num_threads(threads)
@@ -80,6 +88,9 @@ def register(app: typer.Typer) -> None:
             def on_step(step: int, st: dict[str, float]) -> None:
                 progress.update(task, completed=step, reward=f"{st['reward']:+.3f}",
                                 recognised=f"{st['recognised']:.0%}")
+                if "eval" in st:
+                    console.print(f"update {step}: held-out reward {st['eval']:+.4f}",
+                                  markup=False)
 
             tuned = run(drawer, config, on_step)
         took = time.perf_counter() - t0
@@ -89,6 +100,21 @@ def register(app: typer.Typer) -> None:
                                        if k != "reward_options"}, "finetune_s": round(took, 1)}
         tuned.save(output)
         folders.mark(output, folders.MODEL)
+        chosen = tuned.metadata.get("finetune_selected")
+        kept = (f"; kept update {chosen['step']} (held-out reward {chosen['eval_reward']:+.4f})"
+                if chosen else "")
         console.print(f"fine-tuned {model} on {reward} in {took:.0f} s ({config.steps} "
-                      f"updates × {config.batch} drawings) → {output}; draw with vinci draw "
-                      f"--model {output}", markup=False)
+                      f"updates × {config.batch} drawings{kept}) → {output}; draw with vinci "
+                      f"draw --model {output}", markup=False)
+
+
+def _eval_shapes(names: list[str] | None, battery: bool) -> tuple[str, ...] | None:
+    """``--eval-shape`` values; with ``--battery`` and none given, the held-out form: a
+    blank page and Form A's figures (training starts from Form B's)."""
+    if names:
+        return tuple(names)
+    if battery:
+        from vinci_cli.creativity.items import battery_starts
+
+        return battery_starts("A")
+    return None

@@ -62,11 +62,30 @@ class FinetuneConfig:
     """Starts, round robin over the batch (``NAME``, ``NAME@SIZE`` or ``blank``)."""
     seed: int = 0
     """Seed of every draw."""
+    eval_every: int = 0
+    """Score the policy on ``eval_shapes`` before the first update and every this many
+    updates, and return the best-scoring one (early stopping on held-out starts: a run
+    that drifts keeps its best point); 0: return the last update's drawer."""
+    eval_shapes: tuple[str, ...] = ()
+    """Held-out starts of that evaluation (``vinci finetune --battery --eval-every N``
+    trains on Form B's figures and evaluates on Form A's)."""
+    eval_samples: int = 4
+    """Drawings per evaluation start (the same noise at every evaluation)."""
+    eval_temperature: float = 0.5
+    """The temperature the evaluation samples at: the one the drawer is used at."""
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch", "max_len"):
+        for name in ("steps", "batch", "max_len", "eval_samples"):
             if getattr(self, name) < 1:
                 raise FieldError("finetune", name, f"must be >= 1, got {getattr(self, name)}")
+        if self.eval_every < 0:
+            raise FieldError("finetune", "eval_every", f"must be >= 0, got {self.eval_every}")
+        if self.eval_every and not self.eval_shapes:
+            raise FieldError("finetune", "eval_shapes", "an evaluation needs starts")
+        if not (math.isfinite(self.eval_temperature) and self.eval_temperature > 0):
+            raise FieldError("finetune", "eval_temperature", "must be > 0")
+        for spec in self.eval_shapes:
+            seed_spec(spec)
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise FieldError("finetune", "learning_rate", "must be > 0")
         if not (math.isfinite(self.kl_weight) and self.kl_weight >= 0):
@@ -117,19 +136,20 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
     reward = load_reward(config.reward, config.reward_options)
     seeds = [seed_spec(s) for s in config.seed_shapes]
     # a seed's class is fitted once, under the starting drawer (a blank page draws one)
-    fitted = [choose_labels(prior, s, 1, make_rng(0))[0] if has_classes(prior) and len(s)
-              else None for s in seeds]
+    fitted = _fit(prior, seeds)
     cfg = policy.config
+    held_out = [seed_spec(s) for s in config.eval_shapes]
+    held_fit = _fit(prior, held_out)
+    best = (-math.inf, 0, None)  # (score, step, weights)
+    if config.eval_every:
+        best = (_evaluate(policy, reward, held_out, held_fit, config), 0,
+                copy.deepcopy(policy.state_dict()))
     for step in range(config.steps):
         gen = torch_generator(derive_seed(config.seed, step))
         rng = make_rng(derive_seed(config.seed, step, 1))
         which = [(step * config.batch + b) % len(seeds) for b in range(config.batch)]
         starts = [seeds[k] for k in which]
-        labels = None
-        if has_classes(policy):
-            n_cls = len(cfg.classes)
-            labels = [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls))
-                      for k in which]
+        labels = _labels(policy, which, fitted, rng)
         z = None
         if cfg.conditional and policy.latents is not None:  # as sample() draws a blank page
             u = torch.rand(config.batch, generator=gen, dtype=torch.float64)
@@ -141,10 +161,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
                        labels=labels, generator=gen)
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
         ended = [len(n) < config.max_len for n in news]
-        scores = []
-        for d, s in zip(drawn, starts, strict=True):
-            reward.reset()
-            scores.append(float(reward(Sketch.from_strokes(d, n_seed=len(s)))))
+        scores = _scores(reward, drawn, starts)
         views = [decoder_view(s) for s in starts]
         lab = None if labels is None else torch.tensor(labels)
         zt = None if z is None else z.to(policy.device)
@@ -159,8 +176,53 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
         opt.step()
+        stats = {"reward": float(r.mean()), "kl": float((logp.detach() - logp0).mean()),
+                 "recognised": float(np.mean([x > -1.0 for x in scores]))}
+        if config.eval_every and (step + 1) % config.eval_every == 0:
+            stats["eval"] = _evaluate(policy, reward, held_out, held_fit, config)
+            if stats["eval"] > best[0]:
+                best = (stats["eval"], step + 1, copy.deepcopy(policy.state_dict()))
         if on_step is not None:
-            on_step(step + 1, {"reward": float(r.mean()),
-                               "kl": float((logp.detach() - logp0).mean()),
-                               "recognised": float(np.mean([x > -1.0 for x in scores]))})
+            on_step(step + 1, stats)
+    if config.eval_every:
+        policy.load_state_dict(best[2])
+        policy.metadata = {**policy.metadata, "finetune_selected": {
+            "step": best[1], "eval_reward": round(best[0], 6)}}
     return policy
+
+
+def _fit(prior: SketchRNN, seeds: list[np.ndarray]) -> list[int | None]:
+    return [choose_labels(prior, s, 1, make_rng(0))[0] if has_classes(prior) and len(s)
+            else None for s in seeds]
+
+
+def _labels(policy: SketchRNN, which: list[int], fitted: list[int | None],
+            rng: np.random.Generator) -> list[int] | None:
+    """The class of each drawing: its seed's fitted class, a random one on a blank page."""
+    if not has_classes(policy):
+        return None
+    n_cls = len(policy.config.classes)
+    return [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls)) for k in which]
+
+
+def _scores(reward: Any, drawn: list[np.ndarray], starts: list[np.ndarray]) -> list[float]:
+    out = []
+    for d, s in zip(drawn, starts, strict=True):
+        reward.reset()
+        out.append(float(reward(Sketch.from_strokes(d, n_seed=len(s)))))
+    return out
+
+
+@torch.no_grad()
+def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
+              fitted: list[int | None], config: FinetuneConfig) -> float:
+    """Mean reward of ``eval_samples`` drawings per held-out start at the evaluation
+    temperature, drawn with the same noise every time (common random numbers, so two
+    evaluations differ by the policy, not by luck)."""
+    which = [k for k in range(len(starts)) for _ in range(config.eval_samples)]
+    chosen = [starts[k] for k in which]
+    labels = _labels(policy, which, fitted, make_rng(derive_seed(config.seed, 7, 1)))
+    drawn = sample(policy, len(which), seed_strokes=chosen, temperature=config.eval_temperature,
+                   max_len=config.max_len, labels=labels,
+                   generator=torch_generator(derive_seed(config.seed, 7)))
+    return float(np.mean(_scores(reward, drawn, chosen)))
