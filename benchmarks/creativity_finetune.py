@@ -3,7 +3,11 @@ REINFORCE with a KL anchor (``vinci_cli/rl/finetune.py``) on ``creative``, then 
 battery: the fine-tuned drawer at τ 0.5 against the starting drawer at τ 0.25 / 0.5 / 1.0,
 per training seed, and their mean.
 
-    nice python benchmarks/creativity_finetune.py --out runs/creative-ft --seeds 0 1 2
+    nice python benchmarks/creativity_finetune.py --out runs/creative-ft --seeds 0 1 2 \
+        [--eval-every N]     # keep the update that scores best on Form A's starts
+
+Training starts from a blank page and Form B's figures; the battery is Form B; the
+optional early stopping evaluates on Form A (a held-out form), never on Form B.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=3e-5)
     ap.add_argument("--kl-weight", type=float, default=0.1)
+    ap.add_argument("--eval-every", type=int, default=0,
+                    help="evaluate on Form A's starts every N updates, keep the best")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -47,13 +53,16 @@ def main() -> None:
     per_seed, text = [], []
     for seed in args.seeds:
         cfg = FinetuneConfig(steps=args.steps, batch=args.batch, learning_rate=args.lr,
-                             kl_weight=args.kl_weight, seed_shapes=starts, seed=seed)
+                             kl_weight=args.kl_weight, seed_shapes=starts, seed=seed,
+                             eval_every=args.eval_every,
+                             eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 
         def show(step: int, st: dict, seed: int = seed, t0: float = t0) -> None:
-            if step % 10 == 0 or step == 1:
+            if step % 10 == 0 or step == 1 or "eval" in st:
+                held = f" held-out {st['eval']:+.4f}" if "eval" in st else ""
                 print(f"seed {seed} step {step}: reward {st['reward']:+.3f} recognised "
-                      f"{st['recognised']:.0%} kl {st['kl']:+.2f} "
+                      f"{st['recognised']:.0%} kl {st['kl']:+.2f}{held} "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
         tuned = finetune(store.load_model("default"), cfg, show)
@@ -74,8 +83,10 @@ def main() -> None:
         rows = subject_rows(doc)
         rows[0]["name"] = "fine-tuned τ 0.5"
         per_seed.append(rows)
+        kept = tuned.metadata.get("finetune_selected")
+        kept_s = f", kept update {kept['step']}" if kept else ""
         block = (f"## seed {seed}\n\n{table(rows)}\n\nfine-tuning {t_train:.0f} s "
-                 f"({cfg.steps} updates x {cfg.batch} drawings), battery "
+                 f"({cfg.steps} updates x {cfg.batch} drawings{kept_s}), battery "
                  f"{time.perf_counter() - t1:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)
