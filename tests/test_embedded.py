@@ -46,6 +46,10 @@ def test_default_drawer_is_the_class_model_within_5_mb(no_network: None) -> None
     assert model.config.conditional  # it has an encoder: the environment observes its z
     one = store.load_model("default:sheep")
     assert one.config.classes == ()
+    # its latent bank (what a blank page decodes) covers every class, and so does one class's
+    assert model.latents is not None
+    assert sorted(set(model.latents.labels.tolist())) == list(range(len(TEACHER_CLASSES)))
+    assert one.latents is not None and one.latents.labels is None
 
 
 def test_default_drawer_draws_every_class_from_a_blank_page(no_network: None) -> None:
