@@ -10,7 +10,8 @@ validated on): top-1 over the 24 classes (argmax with "none" left out), the shar
 the share called "none" or below the threshold (not recognised); (c) the 24×24 confusion
 matrix of the top-1 (rows: true class), plus a column counting each row's drawings whose
 verdict is "none", as a PNG; (d) the likelihood bank (one Sketch-RNN per class, lowest
-per-step NLL, :class:`vinci_cli.creativity.bank.ClassBank`) on the same drawings. Prints a
+per-step NLL, :class:`vinci_cli.creativity.bank.ClassBank`) on the same drawings; (e) 200
+random 40-row pen-down scribbles (``N(0, 25²)`` offsets): the share recognised. Prints a
 markdown table.
 """
 
@@ -108,6 +109,14 @@ def main() -> None:
         "neg_rejected": float(np.mean([not v.recognized for v in v_neg])),
         "neg_none": float(np.mean([v.label == NONE for v in v_neg])),
     }
+    # an RL agent's cheapest ink: 40 pen-down rows of N(0, 25²) offsets, 200 seeds
+    scribbles = []
+    for seed in range(200):
+        rows = np.zeros((40, 3), np.float32)
+        rows[:, :2] = np.random.default_rng(seed).normal(0, 25, (40, 2))
+        scribbles.append(rows)
+    r["scribbles_recognised"] = float(np.mean([v.recognized for v in rec.verdicts(
+        rec.probabilities(scribbles), top=1)]))
     confusion = np.zeros((k, k + 1), dtype=int)
     for t, p, v in zip(truth, top1, v_pos, strict=True):
         confusion[t, p] += 1
@@ -159,7 +168,8 @@ def main() -> None:
             ("recognised (any class)", "recognised"),
             ("recognised as the right class", "recognised_right"),
             ("held-out negatives not recognised (none or below threshold)", "neg_rejected"),
-            ("held-out negatives called 'none'", "neg_none")]
+            ("held-out negatives called 'none'", "neg_none"),
+            ("random 40-row scribbles recognised (200)", "scribbles_recognised")]
     for label, key in rows:
         print(f"| {label} | {cell(r, key)} | {cell(b, key)} |")
     print()
