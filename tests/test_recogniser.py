@@ -411,12 +411,49 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
     monkeypatch.setattr(rt, "train", fake_train)
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
-                                 "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3"])
+                                 "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
+                                 "--jitter-scribbles"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
-    assert (config.per_class, config.epochs) == (7, 3)
+    assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
     assert result.exit_code == 0, result.output
     assert seen["config"] == rt.TrainConfig()
+
+
+def test_jitter_scribbles_are_an_agents_random_walks() -> None:
+    plain = [rt.scribble(make_rng(s)) for s in range(60)]
+    assert all(len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+               for a, b in zip(plain, [rt.scribble(make_rng(s), False) for s in range(60)],
+                               strict=True))
+    jittery = [rt.scribble(make_rng(s), True) for s in range(60)]
+    walks = [j for j in jittery if len(j) == 1 and len(j[0]) >= 11 and not j[0][0].any()]
+    assert 5 <= len(walks) <= 30  # about a quarter
+    for w in walks:
+        turns = np.diff(np.arctan2(*np.diff(w[0], axis=0).T[::-1]))
+        assert np.abs(np.angle(np.exp(1j * turns))).mean() > 1.0  # no smooth heading
+
+
+def test_a_checkpoint_from_before_a_new_field_still_resumes(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    config = _toy_config()
+
+    def stop_after_first_epoch(p: rt.Progress) -> None:
+        if p.valid is not None and p.epoch == 1:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        rt.train(data, neg, tmp_path / "c", config, on_progress=stop_after_first_epoch)
+    path = tmp_path / "c" / rt.CHECKPOINT
+    ck = torch.load(path, weights_only=True)
+    del ck["config"]["jitter_scribbles"]  # as written before the field existed
+    torch.save(ck, path)
+    rt.train(data, neg, tmp_path / "c", config, resume=True)
+    with pytest.raises(_Stop):
+        rt.train(data, neg, tmp_path / "d", config, on_progress=stop_after_first_epoch)
+    with pytest.raises(InputError, match="different training"):
+        rt.train(data, neg, tmp_path / "d", rt.TrainConfig(**{**config.__dict__,
+                                                             "jitter_scribbles": True}),
+                 resume=True)

@@ -51,6 +51,9 @@ def train(
     )] = None,
     hidden: Annotated[int | None, typer.Option(
         help="Units of the hidden layer. [default: 128]")] = None,
+    jitter_scribbles: Annotated[bool, typer.Option(
+        "--jitter-scribbles", help="Make a quarter of the 'none' scribbles jittery random "
+        "walks (an untrained agent's strokes).")] = False,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -95,7 +98,8 @@ def train(
         net = NetConfig(**net_kw)
     except InputError as exc:
         raise InputError(f"--style/--channels/--hidden: {exc}") from None
-    given = {"epochs": epochs, "per_class": per_class}
+    given = {"epochs": epochs, "per_class": per_class,
+             "jitter_scribbles": jitter_scribbles or None}
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})

@@ -98,6 +98,9 @@ class TrainConfig:
     """Random scribbles ("none") per epoch."""
     partials: int = 2000
     """Partial teacher drawings ("none") per epoch."""
+    jitter_scribbles: bool = False
+    """A quarter of the scribbles are jittery random walks, an untrained agent's strokes
+    (:func:`scribble`); off by default so the recognisers trained before it repeat."""
     batch_size: int = 128
     """Drawings per Adam step."""
     lr: float = 2e-3
@@ -249,9 +252,14 @@ def partial(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment
                      rng.uniform(-aug.aspect, aug.aspect))
 
 
-def scribble(rng: np.random.Generator) -> Polylines:
+def scribble(rng: np.random.Generator, jitter: bool = False) -> Polylines:
     """A random scribble: smooth random walks, zigzags between random points, or a few
-    straight strokes (1–6 strokes, coordinates in a 256-pixel square)."""
+    straight strokes (1–6 strokes, coordinates in a 256-pixel square); with ``jitter``, a
+    quarter are instead one jittery walk of 10–80 rows of ``N(0, σ²)`` offsets, σ 5–40 px:
+    the strokes of an untrained agent, which a recogniser never shown them names a class."""
+    if jitter and rng.random() < 0.25:
+        steps = rng.normal(0, rng.uniform(5, 40), (int(rng.integers(10, 81)), 2))
+        return [np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])]
     kind = int(rng.integers(3))
     lines: Polylines = []
     for _ in range(int(rng.integers(1, 7))):
@@ -325,7 +333,7 @@ class _Items:
                train: bool) -> NDArray[np.float32]:
         aug, spec = self.config.augment, self.config.net.raster
         if kind == SCRIBBLE:
-            lines = scribble(rng)
+            lines = scribble(rng, self.config.jitter_scribbles)
         elif kind == PARTIAL:
             lines = partial(self.teacher[index], rng, aug)
         else:
@@ -422,7 +430,11 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 ck = torch.load(ck_path, map_location=dev, weights_only=True)
             except Exception as exc:  # torch raises many kinds on a bad file
                 raise InputError(f"{ck_path}: not a readable checkpoint ({exc})") from None
-            if ck.get("format") != CHECKPOINT_FORMAT or ck.get("config") != config.to_json():
+            saved = dict(ck.get("config") or {})
+            # fields added since a checkpoint was written read as their defaults
+            saved = {**{k: v for k, v in TrainConfig().to_json().items() if k not in saved},
+                     **saved}
+            if ck.get("format") != CHECKPOINT_FORMAT or saved != config.to_json():
                 raise InputError(f"{ck_path}: was written by a different training "
                                  "configuration; resume with the same options")
             net.load_state_dict(ck["net"])
