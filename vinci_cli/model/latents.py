@@ -30,6 +30,7 @@ from safetensors.torch import save as st_save
 
 from vinci_cli.errors import ModelFormatError
 from vinci_cli.fileio import write_bytes
+from vinci_cli.model.pretrain_data import pad_batch
 
 if TYPE_CHECKING:
     from vinci_cli.model.sketch_rnn import SketchRNN
@@ -93,9 +94,6 @@ def fit_latents(model: SketchRNN, sketches: Sequence[NDArray], labels: Sequence[
                 batch: int = 256) -> LatentBank:
     """The posterior means ``mu(x)`` of stroke-3 pixel ``sketches`` under ``model``'s
     encoder (eq. 2), with their class indices (required for a class-conditional model)."""
-    # Function-local: pretrain_data imports the data sets, which need not load with a model.
-    from vinci_cli.model.pretrain_data import pad_batch
-
     cfg = model.config
     if model.encoder is None:
         raise ValueError("this Sketch-RNN has no encoder; it has no latent codes to fit")
