@@ -74,7 +74,8 @@ def register(app: typer.Typer) -> None:
                  "learning_rate": learning_rate, "kl_weight": kl_weight, "max_len": max_len,
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
                  "reward_options": parse_options(reward_opt) if reward_opt else None,
-                 "eval_every": eval_every, "eval_shapes": _eval_shapes(eval_shape, battery)}
+                 "eval_every": eval_every,
+                 "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
         if threads is not None:
             torch.set_num_threads(threads)
@@ -109,8 +110,9 @@ def register(app: typer.Typer) -> None:
 
 
 def _eval_shapes(names: list[str] | None, battery: bool) -> tuple[str, ...] | None:
-    """``--eval-shape`` values; with ``--battery`` and none given, the held-out form: a
-    blank page and Form A's figures (training starts from Form B's)."""
+    """``--eval-shape`` values; with ``battery`` (``--battery --eval-every N``) and none
+    given, the held-out form: a blank page and Form A's figures (training starts from
+    Form B's)."""
     if names:
         return tuple(names)
     if battery:

@@ -103,8 +103,8 @@ def train(
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
-    except InputError as exc:
-        raise InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}") from None
+    except InputError as exc:  # --epochs is checked above: only --per-class is left
+        raise InputError(f"--per-class: {exc}") from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers = rt.load_teachers(data)

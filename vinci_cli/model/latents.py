@@ -31,6 +31,7 @@ from safetensors.torch import save as st_save
 from vinci_cli.errors import ModelFormatError
 from vinci_cli.fileio import write_bytes
 from vinci_cli.model.pretrain_data import pad_batch
+from vinci_cli.sketch.strokes import normalise
 
 if TYPE_CHECKING:
     from vinci_cli.model.sketch_rnn import SketchRNN
@@ -106,11 +107,7 @@ def fit_latents(model: SketchRNN, sketches: Sequence[NDArray], labels: Sequence[
     out = []
     try:
         for a in range(0, len(sketches), batch):
-            part = []
-            for s in sketches[a:a + batch]:
-                x = np.asarray(s, dtype=np.float32).copy()
-                x[:, :2] /= cfg.scale_factor
-                part.append(x)
+            part = [normalise(s, cfg.scale_factor) for s in sketches[a:a + batch]]
             b = pad_batch(part, max(len(x) for x in part) + 1)
             enc = model.encode(torch.from_numpy(b.x5).to(model.device),
                                torch.from_numpy(b.lengths).to(model.device))

@@ -138,7 +138,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
     # a seed's class is fitted once, under the starting drawer (a blank page draws one)
     fitted = _fit(prior, seeds)
     cfg = policy.config
-    held_out = [seed_spec(s) for s in config.eval_shapes]
+    held_out = [seed_spec(s) for s in config.eval_shapes] if config.eval_every else []
     held_fit = _fit(prior, held_out)
     best = (-math.inf, 0, None)  # (score, step, weights)
     if config.eval_every:
