@@ -5,6 +5,7 @@ per training seed, and their mean.
 
     nice python benchmarks/creativity_finetune.py --out runs/creative-ft --seeds 0 1 2 \
         [--eval-every N]     # keep the update that scores best on Form A's starts
+        [--diversity-weight W]  # pay for classes the policy rarely draws
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -30,6 +31,8 @@ def main() -> None:
     ap.add_argument("--kl-weight", type=float, default=0.1)
     ap.add_argument("--eval-every", type=int, default=0,
                     help="evaluate on Form A's starts every N updates, keep the best")
+    ap.add_argument("--diversity-weight", type=float, default=0.0,
+                    help="w of the class-rarity bonus (vinci finetune --diversity-weight)")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -55,6 +58,7 @@ def main() -> None:
         cfg = FinetuneConfig(steps=args.steps, batch=args.batch, learning_rate=args.lr,
                              kl_weight=args.kl_weight, seed_shapes=starts, seed=seed,
                              eval_every=args.eval_every,
+                             diversity_weight=args.diversity_weight,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 
@@ -62,7 +66,8 @@ def main() -> None:
             if step % 10 == 0 or step == 1 or "eval" in st:
                 held = f" held-out {st['eval']:+.4f}" if "eval" in st else ""
                 print(f"seed {seed} step {step}: reward {st['reward']:+.3f} recognised "
-                      f"{st['recognised']:.0%} kl {st['kl']:+.2f}{held} "
+                      f"{st['recognised']:.0%} classes {st['classes']:.0f} rarity "
+                      f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held} "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
         tuned = finetune(store.load_model("default"), cfg, show)

@@ -284,6 +284,36 @@ def test_recogniser_recognizable_prefers_the_drawn_class(teacher) -> None:
         _rec("recognizable", target="cat")
 
 
+def test_rewards_name_the_class_they_recognised(teacher) -> None:
+    """``last_label``: the judged class when recognised, None otherwise (what ``vinci
+    finetune --diversity-weight`` counts)."""
+    from vinci_cli.creativity.items import find_item
+    from vinci_cli.creativity.judge import recogniser_verdict
+    from vinci_cli.creativity.recogniser import load_recogniser
+
+    drawing, name = teacher
+    rec = load_recogniser()
+    # torrance scores a blank-page drawing as drawn after its item's figure
+    after = recogniser_verdict(rec, rec.probabilities(
+        [np.concatenate([find_item("construction").seed, drawing])])[0])
+    rng = np.random.default_rng(0)
+    line = _pen_down(np.column_stack([rng.uniform(5, 15, 40), rng.normal(0, 1, 40)]))
+    for reward_name in ("recognizable", "novelty", "creative", "torrance"):
+        extra = {} if reward_name == "recognizable" else {"reference": ONE_CLASS}
+        reward = _rec(reward_name, **extra)
+        assert reward.reports_labels and reward.label is None, reward_name
+        reward(_sketch(drawing, 0))
+        want = name if reward_name != "torrance" else (after.label if after.recognised
+                                                        else None)
+        assert reward.label == want, reward_name
+        reward.reset()
+        reward(_sketch(line, 0))  # the long line: not recognised
+        assert reward.label is None, reward_name
+        reward(_sketch(drawing, 0))
+        reward(_sketch(drawing[:1], 0))  # too little ink: nothing recognised
+        assert reward.label is None, reward_name
+
+
 def test_recogniser_gates_novelty_and_creative(teacher) -> None:
     """−1 unless recognised: the one long line that fooled the bank, and random scribbles
     whenever the recogniser says none of its classes."""

@@ -12,7 +12,7 @@ from vinci_cli.errors import FieldError, InputError
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.store import load_model
-from vinci_cli.rl.finetune import FinetuneConfig, drawn_log_prob, finetune
+from vinci_cli.rl.finetune import FinetuneConfig, class_rarity_bonus, drawn_log_prob, finetune
 from vinci_cli.seeding import torch_generator
 from vinci_cli.sketch.shapes import seed_spec
 
@@ -70,22 +70,74 @@ def test_finetune_keeps_the_best_held_out_evaluation(drawer):
     assert sorted(seen) == [2, 4]
     held = [seed_spec(s) for s in cfg.eval_shapes]
     reward = load_reward("black-pixels", {})
-    start = _evaluate(drawer, reward, held, _fit(drawer, held), cfg)
+    start = _evaluate(drawer, reward, held, _fit(drawer, held), cfg, 24)
     scores = {0: start, **seen}
     best = max(scores, key=lambda k: (scores[k], -k))
     chosen = tuned.metadata["finetune_selected"]
     assert chosen["step"] == best
-    assert _evaluate(tuned, reward, held, _fit(drawer, held), cfg) == pytest.approx(
+    assert _evaluate(tuned, reward, held, _fit(drawer, held), cfg, 24) == pytest.approx(
         scores[best], abs=1e-6)
     # without an evaluation the last update is returned and nothing is noted
     last = finetune(drawer, FinetuneConfig(**{**cfg.__dict__, "eval_every": 0}))
     assert "finetune_selected" not in last.metadata
 
 
+def test_class_rarity_bonus_pays_for_rare_classes():
+    # every class equally often: 0; one class only: -1; unrecognised: 0
+    even, counts = class_rarity_bonus(["a", "b", "c", "d"], {}, 4, 0.9)
+    assert np.allclose(even, 0.0) and counts == {"a": 1, "b": 1, "c": 1, "d": 1}
+    only, _ = class_rarity_bonus(["a", "a", None], {}, 4, 0.9)
+    assert list(only) == [-1.0, -1.0, 0.0]
+    # a class rarer than 1/K of what was drawn earns more than a common one, capped at +1
+    past = {"a": 90.0, "b": 10.0}
+    bonus, new = class_rarity_bonus(["a", "b", "c"], past, 24, 0.5)
+    assert new == {"a": 46.0, "b": 6.0, "c": 1.0}
+    want = [math.log(53 / (24 * n)) / math.log(24) for n in (46, 6, 1)]
+    assert list(bonus) == pytest.approx(want) and bonus[0] < bonus[1] < 0 < bonus[2] < 1
+    capped, _ = class_rarity_bonus(["z"], {"a": 1000.0}, 24, 1.0)
+    assert capped[0] == 1.0
+    # decay 1 keeps every count, 0 forgets the past
+    assert class_rarity_bonus(["a"], {"a": 2.0}, 4, 1.0)[1] == {"a": 3.0}
+    assert class_rarity_bonus(["b"], {"a": 2.0}, 4, 0.0)[1] == {"a": 0.0, "b": 1.0}
+
+
+class _Labelled:
+    """A reward that recognises every drawing as one of two classes by its ink's side."""
+
+    def __init__(self) -> None:
+        self.last_label: str | None = None
+
+    def __call__(self, sketch) -> float:
+        s3 = sketch.strokes
+        self.last_label = "left" if float(s3[:, 0].sum()) < 0 else "right"
+        return 0.0
+
+
+def test_finetune_diversity_bonus_changes_the_update(drawer, monkeypatch):
+    import vinci_cli.rl.finetune as ft
+    from vinci_cli.rewards.registry import load_reward
+
+    monkeypatch.setattr(ft, "load_reward", lambda name, opts: load_reward(_Labelled(), {}))
+    base = dict(steps=2, batch=4, max_len=8, seed_shapes=("blank",), learning_rate=1e-3)
+    seen: list[dict] = []
+    plain = finetune(drawer, FinetuneConfig(**base))
+    rare = finetune(drawer, FinetuneConfig(**base, diversity_weight=1.0),
+                    lambda step, st: seen.append(st))
+    # a constant reward teaches nothing but the anchor; the rarity bonus moves the weights
+    assert not torch.equal(plain.decoder.output.weight, rare.decoder.output.weight)
+    assert all(1 <= st["classes"] <= 2 and -1 <= st["rarity"] <= 1 for st in seen)
+    # a reward that names no class is refused, naming the field
+    monkeypatch.setattr(ft, "load_reward", lambda name, opts: load_reward("black-pixels", {}))
+    with pytest.raises(FieldError, match="diversity_weight.*black-pixels"):
+        finetune(drawer, FinetuneConfig(**base, reward="black-pixels", diversity_weight=1.0))
+
+
 @pytest.mark.parametrize("field,value", [("steps", 0), ("kl_weight", -1.0),
                                          ("learning_rate", 0.0), ("eval_every", -1),
                                          ("eval_shapes", ("egg@big",)),
-                                         ("eval_samples", 0), ("eval_temperature", 0.0)])
+                                         ("eval_samples", 0), ("eval_temperature", 0.0),
+                                         ("diversity_weight", -0.5),
+                                         ("diversity_decay", 1.5)])
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises((FieldError, InputError), match=field if field != "eval_shapes"
                        else "egg@big"):

@@ -56,6 +56,10 @@ def register(app: typer.Typer) -> None:
         eval_shape: Annotated[list[str] | None, typer.Option(
             "--eval-shape", metavar="NAME", help="A held-out evaluation start (repeatable; "
             "with --battery and none given: a blank page and Form A's figures).")] = None,
+        diversity_weight: Annotated[float | None, typer.Option(
+            "--diversity-weight", help=field_help(
+                FinetuneConfig, "diversity_weight",
+                "w of the bonus for drawing a class the policy rarely draws."))] = None,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every draw.")] = 0,
         threads: Annotated[int | None, typer.Option(
             "--threads", min=1, help="torch CPU threads (default: torch's).")] = None,
@@ -74,7 +78,7 @@ def register(app: typer.Typer) -> None:
                  "learning_rate": learning_rate, "kl_weight": kl_weight, "max_len": max_len,
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
                  "reward_options": parse_options(reward_opt) if reward_opt else None,
-                 "eval_every": eval_every,
+                 "eval_every": eval_every, "diversity_weight": diversity_weight,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
         if threads is not None:

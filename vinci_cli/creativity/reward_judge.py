@@ -122,6 +122,10 @@ class Reading(NamedTuple):
     def recognisability(self, target: int | None) -> float:
         return self.margin if target is None else max(0.0, self.target_margin(target))
 
+    def label(self, names: Callable[[int], str]) -> str | None:
+        """The recognised class's name (``names`` maps an index to it), None if none."""
+        return names(self.best) if self.recognised else None
+
     def components(self) -> dict[str, float]:
         out = {"margin": self.margin, "p_best": float(self.probs[self.best])}
         return out if self.p_none is None else {**out, "p_none": self.p_none}
@@ -139,6 +143,9 @@ class _BankReader:
 
     def index(self, name: str) -> int:
         return self.bank.index(name)
+
+    def name(self, index: int) -> str:
+        return self.bank.names[index]
 
     def reset(self) -> None:
         self.scorer.reset()
@@ -168,6 +175,9 @@ class _RecogniserReader:
         except ValueError:
             raise InputError(f"--reward-opt target={name!r}: not a class of the recogniser; "
                              f"classes: {', '.join(self.rec.classes)}") from None
+
+    def name(self, index: int) -> str:
+        return self.rec.classes[index]
 
     def reset(self) -> None:
         self._rows = np.zeros((0, 3), dtype=np.float32)

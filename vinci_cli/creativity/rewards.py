@@ -8,7 +8,9 @@ bank keeps its exact numbers. All four are incremental: the sketch of an episode
 row per step, so the bank and the reference Sketch-RNN keep the decoder states of the prefix
 they have read (:class:`vinci_cli.creativity.bank.PrefixScorer`) and feed only the new rows;
 ``reset()`` (called by the environment at each episode start) drops them. All return values
-in [-1, 1] and expose their parts as ``last_components``.
+in [-1, 1], expose their parts as ``last_components`` and the class the judge recognised as
+``last_label`` (None when it recognised none), which ``vinci finetune``'s class-rarity bonus
+counts.
 """
 
 from __future__ import annotations
@@ -207,17 +209,20 @@ class Recognizable:
         self.reader = reader(judge_spec(judge, recogniser, bank, beta, min_margin, max_nll))
         self.target = self.reader.index(target) if target else None
         self.last_components: dict[str, float] = {}
+        self.last_label: str | None = None
 
     def reset(self) -> None:
         self.reader.reset()
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
+        self.last_label = None
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         v = self.reader.read(s3)
         value = 2.0 * v.margin - 1.0 if self.target is None else v.target_margin(self.target)
         self.last_components = v.components()
+        self.last_label = v.label(self.reader.name)
         return float(value)
 
 
@@ -252,6 +257,7 @@ class Novelty:
         self.reader = reader(judge_spec(judge, recogniser, bank, beta, min_margin, max_nll))
         self.surprise = _Surprise(reference, spread, norm_samples)
         self.last_components: dict[str, float] = {}
+        self.last_label: str | None = None
 
     def reset(self) -> None:
         self.surprise.reset()
@@ -259,11 +265,13 @@ class Novelty:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
+        self.last_label = None
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         novel, _ = self.surprise.score(s3, n_seed)
         v = self.reader.read(s3)
         self.last_components = {"surprise": novel, "margin": v.margin}
+        self.last_label = v.label(self.reader.name)
         return novel if v.recognised else EMPTY
 
 
@@ -315,6 +323,7 @@ class Creative:
         self.target = self.reader.index(target) if target else None
         self.surprise = _Surprise(reference, spread, norm_samples)
         self.last_components: dict[str, float] = {}
+        self.last_label: str | None = None
 
     def reset(self) -> None:
         self.reader.reset()
@@ -322,12 +331,14 @@ class Creative:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
+        self.last_label = None
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         v = self.reader.read(s3)
         r = v.recognisability(self.target)
         novel, _ = self.surprise.score(s3, n_seed)
         self.last_components = {"recognisability": r, "novelty": novel}
+        self.last_label = v.label(self.reader.name)
         if not v.recognised:
             return EMPTY
         return combine(r, novel, self.rule)
@@ -377,6 +388,7 @@ class Torrance:
         self.shares, self.norms = _population(item, reference, spec, population, temperature,
                                               seed)
         self.last_components: dict[str, float] = {}
+        self.last_label: str | None = None
 
     def reset(self) -> None:
         self.reader.reset()
@@ -384,6 +396,7 @@ class Torrance:
 
     def __call__(self, sketch: Any) -> float:
         s3, n_seed = _stroke3(sketch)
+        self.last_label = None
         if measures.added_ink(s3, n_seed) < self.min_ink:
             return EMPTY
         if n_seed == 0:
@@ -398,6 +411,7 @@ class Torrance:
             m["surprise"] = self.norms.low_surprise
         z = measures.composite([m], self.norms.norms)
         self.last_components = {k: float(v) for k, v in m.items() if v is not None}
+        self.last_label = final.label if final.recognised else None
         return float(math.tanh(z)) if z is not None else EMPTY
 
 

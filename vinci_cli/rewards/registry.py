@@ -12,7 +12,9 @@ They are told apart by signature: a non-class callable whose only required param
 positional (the sketch) is a plain reward; anything else is a factory. A reward may have a
 ``reset()`` method (called at each episode start) and a ``description`` (else the first
 line of its docstring is used in listings), and may set ``last_components`` (a mapping of
-named floats) that the environment copies into ``info["reward_components"]``.
+named floats) that the environment copies into ``info["reward_components"]`` and
+``last_label`` (the class it recognised in the last sketch, or None), which ``vinci
+finetune``'s class-rarity bonus counts.
 """
 
 from __future__ import annotations
@@ -165,6 +167,26 @@ class Reward:
             raise
         except BaseException as exc:
             raise failure(self.name, "bad last_components:", exc) from exc
+
+    @property
+    def label(self) -> str | None:
+        """The plugin's ``last_label`` (the class it recognised last), if it names one."""
+        try:
+            with stdout_to_stderr():
+                value = getattr(self.fn, "last_label", None)
+        except (PluginError, KeyboardInterrupt):
+            raise
+        except BaseException as exc:
+            raise failure(self.name, "bad last_label:", exc) from exc
+        if value is not None and not isinstance(value, str):
+            raise PluginError(self.name, "last_label must be a string or None, got "
+                              f"{type(value).__name__}")
+        return value
+
+    @property
+    def reports_labels(self) -> bool:
+        """Whether the plugin has a ``last_label`` at all (a class-rarity bonus needs one)."""
+        return hasattr(self.fn, "last_label")
 
     def __repr__(self) -> str:
         return f"Reward({self.name!r}, options={self.options!r})"

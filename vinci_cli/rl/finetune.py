@@ -9,7 +9,9 @@ fine-tuning of generative models (Jaques et al. 2017; Ziegler et al. 2019):
     J(θ) = E_x~π_θ [ R(x) − β · (log π_θ(x) − log π_0(x)) ],
     ∇J ≈ mean_b [ (A_b − mean A) · ∇ log π_θ(x_b) ],  A_b = R(x_b) − β (log π_θ − log π_0)(x_b)
 
-with ``π_0`` the frozen starting drawer and the batch mean as the baseline. Only the rows
+with ``π_0`` the frozen starting drawer and the batch mean as the baseline; optionally R
+also pays for the rarity of the recognised class among the policy's recent drawings
+(``diversity_weight``, :func:`class_rarity_bonus`). Only the rows
 the policy drew count (a seed is given, not drawn). ``vinci finetune`` runs it and writes
 the fine-tuned drawer as a model folder; ``benchmarks/creativity_finetune.py`` is the
 experiment (docs/creativity.md).
@@ -19,7 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +75,14 @@ class FinetuneConfig:
     """Drawings per evaluation start (the same noise at every evaluation)."""
     eval_temperature: float = 0.5
     """The temperature the evaluation samples at: the one the drawer is used at."""
+    diversity_weight: float = 0.0
+    """w of the class-rarity bonus (:func:`class_rarity_bonus`): a drawing the reward's judge
+    recognises also earns w times how rare its class is among the policy's recent recognised
+    drawings. It pays for what the battery's flexibility and originality count: fine-tuned
+    on ``creative`` alone, the drawer answered most items one way (docs/creativity.md).
+    Needs a reward that reports ``last_label`` (the creativity rewards do). 0: off."""
+    diversity_decay: float = 0.9
+    """How much of the class counts each update keeps (0.9: about the last 10 updates)."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch", "max_len", "eval_samples"):
@@ -90,8 +100,35 @@ class FinetuneConfig:
             raise FieldError("finetune", "learning_rate", "must be > 0")
         if not (math.isfinite(self.kl_weight) and self.kl_weight >= 0):
             raise FieldError("finetune", "kl_weight", "must be >= 0")
+        if not (math.isfinite(self.diversity_weight) and self.diversity_weight >= 0):
+            raise FieldError("finetune", "diversity_weight", "must be >= 0")
+        if not 0 <= self.diversity_decay <= 1:
+            raise FieldError("finetune", "diversity_decay", "must be in [0, 1]")
         for spec in self.seed_shapes:
             seed_spec(spec)
+
+
+def class_rarity_bonus(labels: Sequence[str | None], counts: Mapping[str, float],
+                       n_classes: int, decay: float) -> tuple[np.ndarray, dict[str, float]]:
+    """Each drawing's class-rarity bonus in [−1, 1] and the updated class counts.
+
+    The counts are decayed by ``decay`` and this batch's recognised labels added; with
+    ``share_c`` a label's share of them and ``K = max(n_classes, 2)``, a recognised drawing
+    earns ``clip(log(1 / (K·share_c)) / log K, −1, 1)``: 0 when every class is drawn
+    equally often, +1 for a class with share ≤ 1/K², −1 when it is the only one drawn.
+    An unrecognised drawing (label None) earns 0: the reward already gives it its worst.
+    """
+    new = {k: decay * v for k, v in counts.items()}
+    for lab in labels:
+        if lab is not None:
+            new[lab] = new.get(lab, 0.0) + 1.0
+    total = sum(new.values())
+    k = max(n_classes, 2)
+    out = np.zeros(len(labels))
+    for i, lab in enumerate(labels):
+        if lab is not None:
+            out[i] = min(1.0, max(-1.0, math.log(total / (k * new[lab])) / math.log(k)))
+    return out, new
 
 
 def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndarray],
@@ -134,6 +171,11 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
     opt = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad],
                            lr=config.learning_rate)
     reward = load_reward(config.reward, config.reward_options)
+    if config.diversity_weight and not reward.reports_labels:
+        raise FieldError("finetune", "diversity_weight", f"reward {config.reward!r} does not "
+                         "say which class it recognised (no last_label)")
+    n_classes = len(policy.config.classes) if has_classes(policy) else 0
+    counts: dict[str, float] = {}
     seeds = [seed_spec(s) for s in config.seed_shapes]
     # a seed's class is fitted once, under the starting drawer (a blank page draws one)
     fitted = _fit(prior, seeds)
@@ -142,7 +184,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
     held_fit = _fit(prior, held_out)
     best = (-math.inf, 0, None)  # (score, step, weights)
     if config.eval_every:
-        best = (_evaluate(policy, reward, held_out, held_fit, config), 0,
+        best = (_evaluate(policy, reward, held_out, held_fit, config, n_classes), 0,
                 copy.deepcopy(policy.state_dict()))
     for step in range(config.steps):
         gen = torch_generator(derive_seed(config.seed, step))
@@ -161,7 +203,8 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
                        labels=labels, generator=gen)
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
         ended = [len(n) < config.max_len for n in news]
-        scores = _scores(reward, drawn, starts)
+        scores, names = _scores(reward, drawn, starts)
+        bonus, counts = class_rarity_bonus(names, counts, n_classes, config.diversity_decay)
         views = [decoder_view(s) for s in starts]
         lab = None if labels is None else torch.tensor(labels)
         zt = None if z is None else z.to(policy.device)
@@ -169,6 +212,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         with torch.no_grad():
             logp0 = drawn_log_prob(prior, views, news, ended, zt, lab)
         r = torch.tensor(scores, dtype=torch.float32)
+        r = r + config.diversity_weight * torch.from_numpy(bonus).float()
         adv = r - config.kl_weight * (logp.detach() - logp0)
         adv = adv - adv.mean()
         loss = -(adv * logp).mean()
@@ -176,10 +220,12 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
         opt.step()
-        stats = {"reward": float(r.mean()), "kl": float((logp.detach() - logp0).mean()),
-                 "recognised": float(np.mean([x > -1.0 for x in scores]))}
+        stats = {"reward": float(np.mean(scores)), "kl": float((logp.detach() - logp0).mean()),
+                 "recognised": float(np.mean([x > -1.0 for x in scores])),
+                 "classes": float(len({n for n in names if n is not None})),
+                 "rarity": float(bonus.mean())}
         if config.eval_every and (step + 1) % config.eval_every == 0:
-            stats["eval"] = _evaluate(policy, reward, held_out, held_fit, config)
+            stats["eval"] = _evaluate(policy, reward, held_out, held_fit, config, n_classes)
             if stats["eval"] > best[0]:
                 best = (stats["eval"], step + 1, copy.deepcopy(policy.state_dict()))
         if on_step is not None:
@@ -205,24 +251,31 @@ def _labels(policy: SketchRNN, which: list[int], fitted: list[int | None],
     return [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls)) for k in which]
 
 
-def _scores(reward: Any, drawn: list[np.ndarray], starts: list[np.ndarray]) -> list[float]:
-    out = []
+def _scores(reward: Any, drawn: list[np.ndarray],
+            starts: list[np.ndarray]) -> tuple[list[float], list[str | None]]:
+    """Each drawing's reward and the class the reward recognised in it (None: none, or a
+    reward that does not say)."""
+    out, names = [], []
     for d, s in zip(drawn, starts, strict=True):
         reward.reset()
         out.append(float(reward(Sketch.from_strokes(d, n_seed=len(s)))))
-    return out
+        names.append(reward.label)
+    return out, names
 
 
 @torch.no_grad()
 def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
-              fitted: list[int | None], config: FinetuneConfig) -> float:
-    """Mean reward of ``eval_samples`` drawings per held-out start at the evaluation
-    temperature, drawn with the same noise every time (common random numbers, so two
-    evaluations differ by the policy, not by luck)."""
+              fitted: list[int | None], config: FinetuneConfig, n_classes: int) -> float:
+    """Mean reward (with the class-rarity bonus among these drawings alone) of
+    ``eval_samples`` drawings per held-out start at the evaluation temperature, drawn with
+    the same noise every time (common random numbers, so two evaluations differ by the
+    policy, not by luck)."""
     which = [k for k in range(len(starts)) for _ in range(config.eval_samples)]
     chosen = [starts[k] for k in which]
     labels = _labels(policy, which, fitted, make_rng(derive_seed(config.seed, 7, 1)))
     drawn = sample(policy, len(which), seed_strokes=chosen, temperature=config.eval_temperature,
                    max_len=config.max_len, labels=labels,
                    generator=torch_generator(derive_seed(config.seed, 7)))
-    return float(np.mean(_scores(reward, drawn, chosen)))
+    scores, names = _scores(reward, drawn, chosen)
+    bonus, _ = class_rarity_bonus(names, {}, n_classes, 0.0)
+    return float(np.mean(scores) + config.diversity_weight * bonus.mean())
