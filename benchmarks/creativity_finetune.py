@@ -6,6 +6,7 @@ per training seed, and their mean.
     nice python benchmarks/creativity_finetune.py --out runs/creative-ft --seeds 0 1 2 \
         [--eval-every N]     # keep the update that scores best on Form A's starts
         [--diversity-weight W]  # pay for classes the policy rarely draws
+        [--temperature T]       # train the drawer's density at the τ it is used at
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -33,6 +34,8 @@ def main() -> None:
                     help="evaluate on Form A's starts every N updates, keep the best")
     ap.add_argument("--diversity-weight", type=float, default=0.0,
                     help="w of the class-rarity bonus (vinci finetune --diversity-weight)")
+    ap.add_argument("--temperature", type=float, default=1.0,
+                    help="τ the training drawings are sampled at (vinci finetune --temperature)")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -59,6 +62,7 @@ def main() -> None:
                              kl_weight=args.kl_weight, seed_shapes=starts, seed=seed,
                              eval_every=args.eval_every,
                              diversity_weight=args.diversity_weight,
+                             temperature=args.temperature,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 

@@ -57,6 +57,22 @@ def test_finetune_moves_the_weights_repeatably(drawer):
     assert torch.equal(drawer.decoder.output.weight.float(), w0)  # the input is untouched
 
 
+def test_finetune_at_a_temperature_trains_the_tempered_density(drawer):
+    k, n = drawer.label_index("rain"), 8
+    z = torch.zeros(n, drawer.config.z_size)
+    got = sample(drawer, n, labels=k, temperature=0.5, max_len=12, z=z.numpy(),
+                 generator=torch_generator(1))
+    empty = [np.zeros((0, 3), np.float32)] * n
+    ended, lab = [len(s) < 12 for s in got], torch.tensor([k] * n)
+    at1 = drawn_log_prob(drawer, empty, got, ended, z, lab).detach()
+    at_half = drawn_log_prob(drawer, empty, got, ended, z, lab, 0.5).detach()
+    assert float(at_half.mean()) > float(at1.mean())  # τ 0.5 drawings: likelier at τ 0.5
+    cfg = FinetuneConfig(reward="black-pixels", steps=2, batch=4, max_len=8,
+                         seed_shapes=("blank",), learning_rate=1e-3)
+    cold = finetune(drawer, FinetuneConfig(**{**cfg.__dict__, "temperature": 0.5}))
+    assert not torch.equal(cold.decoder.output.weight, finetune(drawer, cfg).decoder.output.weight)
+
+
 def test_finetune_keeps_the_best_held_out_evaluation(drawer):
     from vinci_cli.rewards.registry import load_reward
     from vinci_cli.rl.finetune import _evaluate, _fit
@@ -128,7 +144,7 @@ def test_finetune_diversity_bonus_changes_the_update(drawer, monkeypatch):
     assert all(1 <= st["classes"] <= 2 and -1 <= st["rarity"] <= 1 for st in seen)
     # a reward that names no class is refused, naming the field
     monkeypatch.setattr(ft, "load_reward", lambda name, opts: load_reward("black-pixels", {}))
-    with pytest.raises(FieldError, match="diversity_weight.*black-pixels"):
+    with pytest.raises(FieldError, match=r"diversity_weight.*black-pixels"):
         finetune(drawer, FinetuneConfig(**base, reward="black-pixels", diversity_weight=1.0))
 
 
@@ -136,7 +152,7 @@ def test_finetune_diversity_bonus_changes_the_update(drawer, monkeypatch):
                                          ("learning_rate", 0.0), ("eval_every", -1),
                                          ("eval_shapes", ("egg@big",)),
                                          ("eval_samples", 0), ("eval_temperature", 0.0),
-                                         ("diversity_weight", -0.5),
+                                         ("diversity_weight", -0.5), ("temperature", 0.0),
                                          ("diversity_decay", 1.5)])
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises((FieldError, InputError), match=field if field != "eval_shapes"

@@ -494,3 +494,38 @@ def test_sketch_nll_accepts_sketch_records_and_checks_values():
         sketch_nll(model, [np.array([[np.nan, 0, 1]], np.float32)])
     with pytest.raises(ValueError, match="stroke-3"):
         sketch_nll(model, [np.zeros((3, 2), np.float32)])
+
+
+def test_tempered_outputs_are_the_density_the_sampler_draws_from():
+    """temper(): the sketch-rnn-js temperature as outputs; its density is the sampler's."""
+    from vinci_cli.model.mixture import offset_log_density, temper
+    from vinci_cli.model.sampling import _sample_rows
+
+    m, tau = 2, 0.5
+    g = torch.Generator().manual_seed(3)
+    y = torch.randn(1, 3 + 6 * m, generator=g, dtype=torch.float64)
+    assert temper(y, m, 1.0) is y
+    yt = temper(y, m, tau)
+    soft = 0.5 + 0.5 * tau
+    pi = torch.softmax(y[0, 3:3 + m] / soft, -1)
+    mx, my = y[0, 3 + m:3 + 2 * m], y[0, 3 + 2 * m:3 + 3 * m]
+    sx, sy = torch.exp(y[0, 3 + 3 * m:3 + 4 * m]) * tau ** 0.5, torch.exp(
+        y[0, 3 + 4 * m:3 + 5 * m]) * tau ** 0.5
+    rho = torch.tanh(y[0, 3 + 5 * m:3 + 6 * m])
+    dx, dy = torch.tensor([0.3], dtype=torch.float64), torch.tensor([-0.2], dtype=torch.float64)
+    zx, zy = (dx - mx) / sx, (dy - my) / sy
+    q = (zx ** 2 + zy ** 2 - 2 * rho * zx * zy) / (1 - rho ** 2)
+    dens = pi * torch.exp(-q / 2) / (2 * math.pi * sx * sy * torch.sqrt(1 - rho ** 2))
+    got = offset_log_density(yt, dx, dy, m)
+    assert float(got) == pytest.approx(float(torch.log(dens.sum())), rel=1e-9)
+    # the sampler's draws at τ follow it: pen frequencies and the offsets' mean and variance
+    n = 20000
+    yy = y.float().expand(n, -1)
+    offsets, pen = _sample_rows(yy, torch.rand(n, 4, generator=g), m, tau, False)
+    want_pen = torch.softmax(y[0, :3] / soft, -1).float()
+    freq = torch.bincount(pen, minlength=3).float() / n
+    assert torch.allclose(freq, want_pen, atol=0.015)
+    mean_x = float((pi * mx).sum())
+    var_x = float((pi * (sx ** 2 + mx ** 2)).sum()) - mean_x ** 2
+    assert float(offsets[:, 0].mean()) == pytest.approx(mean_x, abs=0.03 * var_x ** 0.5 + 0.01)
+    assert float(offsets[:, 0].var()) == pytest.approx(var_x, rel=0.05)

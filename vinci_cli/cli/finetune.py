@@ -56,6 +56,11 @@ def register(app: typer.Typer) -> None:
         eval_shape: Annotated[list[str] | None, typer.Option(
             "--eval-shape", metavar="NAME", help="A held-out evaluation start (repeatable; "
             "with --battery and none given: a blank page and Form A's figures).")] = None,
+        temperature: Annotated[float | None, typer.Option(
+            "--temperature", help=field_help(
+                FinetuneConfig, "temperature",
+                "τ the training drawings are sampled at (its tempered density is trained)."))
+        ] = None,
         diversity_weight: Annotated[float | None, typer.Option(
             "--diversity-weight", help=field_help(
                 FinetuneConfig, "diversity_weight",
@@ -79,6 +84,7 @@ def register(app: typer.Typer) -> None:
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
                  "reward_options": parse_options(reward_opt) if reward_opt else None,
                  "eval_every": eval_every, "diversity_weight": diversity_weight,
+                 "temperature": temperature,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
         if threads is not None:

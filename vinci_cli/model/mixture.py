@@ -41,6 +41,21 @@ def split_output(y: Tensor, num_mixture: int) -> MixtureParams:
 
 
 
+def temper(y: Tensor, num_mixture: int, temperature: float) -> Tensor:
+    """Raw outputs whose distribution is the one sampled at ``temperature`` τ (sketch-rnn-js,
+    Ha & Eck sect. 3.3): π and pen logits divided by 0.5 + 0.5τ, σx and σy scaled by √τ,
+    μ and ρ unchanged. So :func:`offset_log_density` and the pen's log-softmax of the
+    result are the exact log-density of what the sampler draws at τ; τ = 1 returns ``y``."""
+    if temperature == 1.0:
+        return y
+    m = num_mixture
+    soft = 0.5 + 0.5 * temperature
+    half_log = 0.5 * math.log(temperature)
+    pen, pi, mx, my, lsx, lsy, r = y[..., :3], *y[..., 3 : 3 + 6 * m].split(m, dim=-1)
+    return torch.cat([pen / soft, pi / soft, mx, my, lsx + half_log, lsy + half_log, r,
+                      y[..., 3 + 6 * m:]], dim=-1)
+
+
 def _log_one_minus_tanh2(r: Tensor) -> Tensor:
     """log(1 − tanh(r)²) = −2·log cosh(r), stable for large |r|."""
     a = r.abs()

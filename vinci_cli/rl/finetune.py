@@ -1,9 +1,10 @@
 """Policy-gradient fine-tuning of a drawer on a reward, anchored to the drawer (experimental).
 
 DDPG's actor is a deterministic stroke; a drawer is a *distribution* over strokes. Here the
-drawer itself is the policy: drawings are sampled from it (τ = 1, so the sampled density is
-the model's own), each finished drawing is scored by a reward plugin, and the decoder moves
-along REINFORCE's gradient (Williams 1992) of the KL-regularised objective of RL
+drawer itself is the policy: drawings are sampled from it (at τ = 1, the model's own
+density, or at the τ it is used at, whose tempered density is then the policy), each
+finished drawing is scored by a reward plugin, and the decoder moves along REINFORCE's
+gradient (Williams 1992) of the KL-regularised objective of RL
 fine-tuning of generative models (Jaques et al. 2017; Ziegler et al. 2019):
 
     J(θ) = E_x~π_θ [ R(x) − β · (log π_θ(x) − log π_0(x)) ],
@@ -31,7 +32,7 @@ from torch import Tensor
 
 from vinci_cli.errors import FieldError
 from vinci_cli.model.classes import choose_labels, has_classes
-from vinci_cli.model.mixture import offset_log_density
+from vinci_cli.model.mixture import offset_log_density, temper
 from vinci_cli.model.sampling import decoder_view, sample
 from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.rewards.registry import load_reward
@@ -75,6 +76,11 @@ class FinetuneConfig:
     """Drawings per evaluation start (the same noise at every evaluation)."""
     eval_temperature: float = 0.5
     """The temperature the evaluation samples at: the one the drawer is used at."""
+    temperature: float = 1.0
+    """τ the training drawings are sampled at; the policy trained is the drawer's density at
+    τ (:func:`~vinci_cli.model.mixture.temper`), and the KL anchor compares the two drawers
+    at τ. 1: the model's own density. The drawer is used at τ 0.5, where a change learnt at
+    τ 1 shows only indirectly; training at 0.5 moves the distribution that is used."""
     diversity_weight: float = 0.0
     """w of the class-rarity bonus (:func:`class_rarity_bonus`): a drawing the reward's judge
     recognises also earns w times how rare its class is among the policy's recent recognised
@@ -92,8 +98,9 @@ class FinetuneConfig:
             raise FieldError("finetune", "eval_every", f"must be >= 0, got {self.eval_every}")
         if self.eval_every and not self.eval_shapes:
             raise FieldError("finetune", "eval_shapes", "an evaluation needs starts")
-        if not (math.isfinite(self.eval_temperature) and self.eval_temperature > 0):
-            raise FieldError("finetune", "eval_temperature", "must be > 0")
+        for name in ("eval_temperature", "temperature"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise FieldError("finetune", name, "must be > 0")
         for spec in self.eval_shapes:
             seed_spec(spec)
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
@@ -132,11 +139,13 @@ def class_rarity_bonus(labels: Sequence[str | None], counts: Mapping[str, float]
 
 
 def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndarray],
-                   ended: list[bool], z: Tensor | None, labels: Tensor | None) -> Tensor:
-    """``log π(new rows | seed view)`` per drawing (normalised units; differentiable):
+                   ended: list[bool], z: Tensor | None, labels: Tensor | None,
+                   temperature: float = 1.0) -> Tensor:
+    """``log π_τ(new rows | seed view)`` per drawing (normalised units; differentiable):
     the teacher-forced decoder over ``view ⊕ new ⊕ end``, offsets of the new rows and pen
     states of the new rows and of the end token when the drawing ended (Ha & Eck eq. 9's
-    terms, as the model's own loss)."""
+    terms, as the model's own loss), under the distribution sampled at ``temperature``
+    (:func:`~vinci_cli.model.mixture.temper`)."""
     s = model.config.scale_factor
     rows = []
     for v, n, e in zip(views, news, ended, strict=True):
@@ -156,6 +165,7 @@ def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndar
     start = torch.zeros(len(rows), 1, 5, device=device)
     start[:, :, 2] = 1.0
     out, _ = model.decode(torch.cat([start, x[:, :-1]], 1), model.condition(z, labels))
+    out = temper(out, model.config.num_mixture, temperature)
     log_off = offset_log_density(out, x[..., 0], x[..., 1], model.config.num_mixture)
     log_pen = torch.log_softmax(out[..., :3], -1).gather(-1, x[..., 2:5].argmax(-1, keepdim=True))
     return ((log_off * torch.from_numpy(off_mask).to(device)).sum(1)
@@ -198,7 +208,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
             z = policy.latents.pick(u, None if labels is None else torch.tensor(labels))
         elif cfg.conditional:
             z = torch.randn(config.batch, cfg.z_size, generator=gen)
-        drawn = sample(policy, config.batch, seed_strokes=starts, temperature=1.0,
+        drawn = sample(policy, config.batch, seed_strokes=starts, temperature=config.temperature,
                        max_len=config.max_len, z=None if z is None else z.numpy(),
                        labels=labels, generator=gen)
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
@@ -208,9 +218,9 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         views = [decoder_view(s) for s in starts]
         lab = None if labels is None else torch.tensor(labels)
         zt = None if z is None else z.to(policy.device)
-        logp = drawn_log_prob(policy, views, news, ended, zt, lab)
+        logp = drawn_log_prob(policy, views, news, ended, zt, lab, config.temperature)
         with torch.no_grad():
-            logp0 = drawn_log_prob(prior, views, news, ended, zt, lab)
+            logp0 = drawn_log_prob(prior, views, news, ended, zt, lab, config.temperature)
         r = torch.tensor(scores, dtype=torch.float32)
         r = r + config.diversity_weight * torch.from_numpy(bonus).float()
         adv = r - config.kl_weight * (logp.detach() - logp0)
