@@ -576,3 +576,52 @@ def test_cli_run_shows_a_progress_bar_on_a_terminal(runner, tmp_path, monkeypatc
     assert res.exit_code == 0, res.stderr
     assert "torrance" in res.stderr and "done" in res.stderr
     assert "drawn and scored in" not in res.stderr
+
+
+# ----------------------------------------------------------------- generate-and-test subjects
+
+
+def test_pick_responses_prefers_the_best_new_idea() -> None:
+    scores = [0.2, 0.5, 0.45, -1.0, 0.1]
+    labels = ["rain", "rain", "bear", None, "dog"]
+    # 0.5 (rain) first; then bear's 0.45 + bonus beats rain's 0.2; then dog, a new idea,
+    # beats the repeated rain at 0.2 + 0; the unrecognised one comes last
+    assert subjects.pick_responses(scores, labels, 5, 0.5) == [1, 2, 4, 0, 3]
+    # without the bonus: by score alone (ties: the earlier candidate)
+    assert subjects.pick_responses(scores, labels, 3, 0.0) == [1, 2, 0]
+    assert subjects.pick_responses([0.0, 0.0], [None, None], 2, 0.5) == [0, 1]
+    with pytest.raises(ValueError, match="3 responses from 2 candidates"):
+        subjects.pick_responses([0.0, 0.0], [None, None], 3, 0.5)
+
+
+def test_best_of_subject_parses_and_keeps_its_best_candidates(monkeypatch) -> None:
+    s = subjects.parse_model_subject("best4:default@0.3")
+    assert (s.name, s.spec, s.temperature, s.candidates) == ("best4:default@0.3", "default",
+                                                             0.3, 4)
+    assert subjects.parse_model_subject("default").candidates == 1
+    with pytest.raises(InputError, match="best0:default"):
+        subjects.parse_model_subject("best0:default")
+    # the candidates are the same drawer's; the responses are those the search keeps
+    scored: list[float] = []
+
+    class Longest:
+        """Tests candidates by their number of new rows (and names no class)."""
+
+        last_label = None
+
+        def __call__(self, sketch) -> float:
+            scored.append(float(len(sketch.strokes) - sketch.n_seed))
+            return scored[-1]
+
+    from vinci_cli.rewards.registry import load_reward
+
+    monkeypatch.setattr(subjects, "load_reward", lambda name: load_reward(Longest(), {}))
+    item = find_item("construction")
+    best = subjects.Responder(s, max_len=12).respond(item, 2, 5)
+    plain = subjects.Responder(subjects.parse_model_subject("default@0.3"), max_len=12)
+    pool = plain.draw(item.seed, 8, 5)
+    assert len(scored) == 8 and len(best) == 2
+    lengths = sorted((len(d) for d in pool), reverse=True)
+    assert [len(d) for d in best] == lengths[:2]
+    assert all(np.array_equal(d[: len(item.seed)], item.seed) for d in best)
+    assert any(all(np.array_equal(b, d) for b in best[:1]) for d in pool)

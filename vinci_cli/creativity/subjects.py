@@ -2,12 +2,16 @@
 draws their responses to the battery's items (used by ``vinci draw`` too).
 
 A model subject is written ``NAME`` or ``NAME@TEMP`` (a sampling temperature for that
-subject only); an agent subject is a trained agent's run directory.
+subject only), and ``bestK:NAME[@TEMP]`` for the model that *generates and tests*: it
+draws K candidates for each response and keeps those the ``creative`` reward scores best,
+preferring a class it has not drawn yet for the item (:func:`pick_responses`). An agent
+subject is a trained agent's run directory.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,12 +25,22 @@ from vinci_cli.errors import InputError, VinciError
 from vinci_cli.model import store
 from vinci_cli.model.classes import choose_labels
 from vinci_cli.model.sampling import sample
+from vinci_cli.rewards.registry import load_reward
 from vinci_cli.rl import trainer
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.strokes import as_stroke3
+from vinci_cli.sketch.view import Sketch
 
 DEFAULT_TEMPERATURE = 0.5
 """Sampling temperature of a model subject given without ``@T``."""
+SEARCH_REWARD = "creative"
+"""The reward a ``bestK:`` subject tests its candidates with (recognisable and novel, judged
+by the embedded recogniser; docs/creativity.md)."""
+NEW_CLASS_BONUS = 0.5
+"""What a candidate recognised as a class not yet among the item's chosen responses adds to
+its reward when a ``bestK:`` subject picks (a quarter of the reward's range: a recognised
+new idea beats a slightly better-scored repeat, never an unrecognised one)."""
+_BEST = re.compile(r"best([0-9]+):(.+)")
 
 
 class Subject(NamedTuple):
@@ -40,10 +54,20 @@ class Subject(NamedTuple):
     """The model spec (store name, ``default``, directory, ``.gen.json``) or run directory."""
     temperature: float | None
     """Sampling temperature (models only)."""
+    candidates: int = 1
+    """Candidates drawn per response by a generate-and-test model subject (``bestK:``)."""
 
 
 def parse_model_subject(text: str, temperature: float = DEFAULT_TEMPERATURE) -> Subject:
-    """``NAME`` or ``NAME@T`` (a temperature for this subject only) → :class:`Subject`."""
+    """``NAME``, ``NAME@T`` (a temperature for this subject only) or ``bestK:NAME[@T]`` (K
+    candidates per response, the best kept) → :class:`Subject`."""
+    best = _BEST.fullmatch(text)
+    if best:
+        k = int(best.group(1))
+        if k < 1:
+            raise InputError(f"--model {text}: best-of needs at least 1 candidate, got {k}")
+        inner = parse_model_subject(best.group(2), temperature)
+        return inner._replace(name=f"best{k}:{inner.name}", candidates=k)
     spec, t = text, temperature
     head, sep, tail = text.rpartition("@")
     if sep and head:
@@ -82,6 +106,26 @@ def unique_names(subjects: Sequence[Subject]) -> list[Subject]:
     return out
 
 
+def pick_responses(scores: Sequence[float], labels: Sequence[str | None], n: int,
+                   new_class_bonus: float) -> list[int]:
+    """Which ``n`` of the candidates a generate-and-test subject keeps, in order: each pick
+    is the highest ``score + new_class_bonus·[its label is recognised and not yet picked]``
+    among those left (ties: the earlier candidate). So the responses are the best-scored
+    ideas, a new idea preferred — the flexibility the test counts (Torrance's "think of
+    as many different ideas as you can")."""
+    if n > len(scores):
+        raise ValueError(f"{n} responses from {len(scores)} candidates")
+    left, chosen, used = list(range(len(scores))), [], set()
+    for _ in range(n):
+        best = max(left, key=lambda j: (scores[j] + new_class_bonus * (
+            labels[j] is not None and labels[j] not in used), -j))
+        left.remove(best)
+        chosen.append(best)
+        if labels[best] is not None:
+            used.add(labels[best])
+    return chosen
+
+
 class Responder:
     """Draws responses to items for one subject (loads its model or agent once).
 
@@ -94,6 +138,7 @@ class Responder:
         self.max_len = max_len
         self.last_classes: list[str] = []
         """The classes of the last :meth:`draw` of a class-conditional model (else empty)."""
+        self.search = load_reward(SEARCH_REWARD) if subject.candidates > 1 else None
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
             self.agent = None
@@ -132,17 +177,18 @@ class Responder:
             gen = torch_generator(seed)
             labels = None
             classes = self.model.config.classes
+            m = n * self.subject.candidates
             if classes:
-                labels = choose_labels(self.model, seed_strokes, n, make_rng(seed))
+                labels = choose_labels(self.model, seed_strokes, m, make_rng(seed))
                 self.last_classes = [classes[k] for k in labels]
             else:
-                self.last_classes = [str(self.model.metadata["class"])] * n if (
+                self.last_classes = [str(self.model.metadata["class"])] * m if (
                     "class" in self.model.metadata) else []
-            return [
+            drawn = [
                 as_stroke3(s)
                 for s in sample(
                     self.model,
-                    n,
+                    m,
                     seed_strokes=seed_strokes,
                     temperature=self.subject.temperature,
                     max_len=self.max_len,
@@ -150,6 +196,16 @@ class Responder:
                     generator=gen,
                 )
             ]
+            if self.search is None:
+                return drawn
+            scores, found = [], []
+            for d in drawn:
+                self.search.reset()
+                scores.append(float(self.search(Sketch.from_strokes(d, n_seed=len(seed_strokes)))))
+                found.append(self.search.label)
+            keep = pick_responses(scores, found, n, NEW_CLASS_BONUS)
+            self.last_classes = [self.last_classes[i] for i in keep] if self.last_classes else []
+            return [drawn[i] for i in keep]
         assert self.agent is not None
         env = self.agent.make_env()
         try:

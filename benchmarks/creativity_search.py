@@ -1,0 +1,84 @@
+"""The creativity experiment with a generate-and-test agent (docs/creativity.md): for each
+response the agent draws K candidates from a drawer at τ 0.5 and keeps those the
+``creative`` reward scores best, a class it has not drawn yet for the item preferred
+(subject ``bestK:DRAWER@0.5``, ``vinci_cli/creativity/subjects.py``). Against the starting
+drawer at τ 0.25 / 0.5 / 1.0 and any ``--also`` subject on the whole battery (Form B), per
+seed, and their mean: the same subjects, seeds and battery as ``creativity_finetune.py``,
+so the τ baselines draw the very same responses.
+
+    nice python benchmarks/creativity_search.py --out runs/creative-search --seeds 0 1 2 \\
+        --candidates 8 [--drawer default | --drawer 'runs/creative-ft/seed-{seed}/drawer'] \\
+        --also ../shared/models/sketch-rnn-js/sheep.gen.json@0.5
+
+``--drawer`` may name a fine-tuned drawer per seed (``{seed}`` is replaced).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from creativity_result import grids, mean_subjects, subject_rows, table
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="runs/creative-search")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--candidates", type=int, default=8)
+    ap.add_argument("--drawer", default="default",
+                    help="the agent's drawer ({seed} is replaced by the seed)")
+    ap.add_argument("--responses", type=int, default=4)
+    ap.add_argument("--max-len", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--also", action="append", default=[])
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity import subjects
+    from vinci_cli.creativity.items import battery
+    from vinci_cli.creativity.judge import RecogniserJudge
+    from vinci_cli.creativity.measures import ScoringConfig
+    from vinci_cli.creativity.recogniser import load_recogniser
+    from vinci_cli.model import store
+
+    out = Path(args.out)
+    judge = RecogniserJudge(load_recogniser())
+    per_seed, text = [], []
+    for seed in args.seeds:
+        drawer = args.drawer.format(seed=seed)
+        agent = f"best{args.candidates}:{drawer}@0.5"
+        people = [subjects.parse_model_subject(agent)] + [
+            subjects.parse_model_subject(f"default@{t}") for t in (0.25, 0.5, 1.0)
+        ] + [subjects.parse_model_subject(a) for a in args.also]
+        run = battery_run.BatteryConfig(responses=args.responses, seed=seed,
+                                        max_len=args.max_len)
+        report = out / f"seed-{seed}" / "report"
+        t0 = time.perf_counter()
+        doc = battery_run.run_battery(people, battery("B"), judge,
+                                      ("default", store.load_model("default")), str(report),
+                                      run, ScoringConfig(originality_pool="run"))
+        took = time.perf_counter() - t0
+        pics = grids(doc, report)
+        rows = subject_rows(doc)
+        rows[0]["name"] = f"best of {args.candidates}"
+        per_seed.append(rows)
+        block = (f"## seed {seed}\n\nagent: {agent}\n\n{table(rows)}\n\nbattery {took:.0f} s "
+                 "(every subject)\n" + "".join(f"picture: {p}\n" for p in pics))
+        print(block, flush=True)
+        text.append(block)
+    mean = mean_subjects(per_seed)
+    text.append(f"## mean over seeds {args.seeds}\n\n{table(mean)}\n")
+    print(text[-1])
+    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
+    (out / "result.json").write_text(json.dumps({"per_seed": per_seed, "mean": mean},
+                                                indent=1), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
