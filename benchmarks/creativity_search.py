@@ -10,7 +10,10 @@ so the τ baselines draw the very same responses.
         --candidates 8 [--drawer default | --drawer 'runs/creative-ft/seed-{seed}/drawer'] \\
         --also ../shared/models/sketch-rnn-js/sheep.gen.json@0.5
 
-``--drawer`` may name a fine-tuned drawer per seed (``{seed}`` is replaced).
+``--drawer`` may name a fine-tuned drawer per seed (``{seed}`` is replaced); with
+``--candidates 1`` the agent is that drawer sampled plainly (``creativity_finetune.py``'s
+battery again). ``--judge-recogniser DIR`` scores the battery with another recogniser than
+the one the search (and the fine-tuning) optimised: a held-out judge.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ def main() -> None:
     ap.add_argument("--max-len", type=int, default=40)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
+    ap.add_argument("--judge-recogniser", type=Path, default=None,
+                    help="the battery's judge (default: the embedded recogniser)")
     args = ap.parse_args()
 
     import torch
@@ -48,11 +53,12 @@ def main() -> None:
     from vinci_cli.model import store
 
     out = Path(args.out)
-    judge = RecogniserJudge(load_recogniser())
+    judge = RecogniserJudge(load_recogniser(args.judge_recogniser))
     per_seed, text = [], []
     for seed in args.seeds:
         drawer = args.drawer.format(seed=seed)
-        agent = f"best{args.candidates}:{drawer}@0.5"
+        agent = (f"best{args.candidates}:{drawer}@0.5" if args.candidates > 1
+                 else f"{drawer}@0.5")
         people = [subjects.parse_model_subject(agent)] + [
             subjects.parse_model_subject(f"default@{t}") for t in (0.25, 0.5, 1.0)
         ] + [subjects.parse_model_subject(a) for a in args.also]
@@ -66,7 +72,7 @@ def main() -> None:
         took = time.perf_counter() - t0
         pics = grids(doc, report)
         rows = subject_rows(doc)
-        rows[0]["name"] = f"best of {args.candidates}"
+        rows[0]["name"] = f"best of {args.candidates}" if args.candidates > 1 else "agent"
         per_seed.append(rows)
         block = (f"## seed {seed}\n\nagent: {agent}\n\n{table(rows)}\n\nbattery {took:.0f} s "
                  "(every subject)\n" + "".join(f"picture: {p}\n" for p in pics))
