@@ -134,6 +134,18 @@ def test_default_model_continues_the_circle(runner: CliRunner, tmp_path: Path) -
     assert rec["model"] == "default" and len(rec["strokes"]) > rec["n_seed"]
 
 
+def test_generate_and_test_model_draws_its_best_candidates(runner: CliRunner,
+                                                           tmp_path: Path) -> None:
+    out = tmp_path / "best.json"
+    _ok(runner, "--model", "best2:default", "--seed-shape", "circle", "-n", "2",
+        "--max-len", "10", "--seed", "0", "-o", str(out))
+    recs = _records(out)
+    assert len(recs) == 2 and all(r["model"] == "default" and r["best_of"] == 2 for r in recs)
+    assert all(len(r["strokes"]) > r["n_seed"] for r in recs)
+    res = _run(runner, "--model", "best0:default", "-o", str(tmp_path / "x.json"))
+    assert res.exit_code == 2 and "best0:default" in res.stderr
+
+
 @pytest.mark.shared
 @needs_models
 def test_agent_continues_a_seed(runner: CliRunner, tmp_path: Path) -> None:

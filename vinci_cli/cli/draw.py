@@ -133,6 +133,8 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
                 else:
                     meta.update(model=subj.subject_label(sub.spec), model_spec=sub.spec,
                                 temperature=sub.temperature)
+                    if sub.candidates > 1:  # generate-and-test: kept from this many each
+                        meta["best_of"] = sub.candidates
                 for k, (i, d) in enumerate(zip(idx, drawn, strict=True)):
                     cls = resp.last_classes[k] if resp.last_classes else None
                     out[i] = SketchRecord(d, len(seed.strokes),
