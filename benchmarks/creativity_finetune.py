@@ -15,11 +15,10 @@ optional early stopping evaluates on Form A (a held-out form), never on Form B.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
-from creativity_result import grids, mean_subjects, subject_rows, table
+from creativity_result import against_the_drawer, table, write_summary
 
 
 def main() -> None:
@@ -44,11 +43,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from vinci_cli.creativity import run as battery_run
     from vinci_cli.creativity import subjects
-    from vinci_cli.creativity.items import battery, battery_starts
+    from vinci_cli.creativity.items import battery_starts
     from vinci_cli.creativity.judge import RecogniserJudge
-    from vinci_cli.creativity.measures import ScoringConfig
     from vinci_cli.creativity.recogniser import load_recogniser
     from vinci_cli.model import store
     from vinci_cli.rl.finetune import FinetuneConfig, finetune
@@ -78,33 +75,19 @@ def main() -> None:
         t_train = time.perf_counter() - t0
         model_dir = out / f"seed-{seed}" / "drawer"
         tuned.save(model_dir)
-        people = [subjects.parse_model_subject(f"{model_dir}@0.5")] + [
-            subjects.parse_model_subject(f"default@{t}") for t in (0.25, 0.5, 1.0)
-        ] + [subjects.parse_model_subject(a) for a in args.also]
-        run = battery_run.BatteryConfig(responses=args.responses, seed=seed,
-                                        max_len=cfg.max_len)
-        report = out / f"seed-{seed}" / "report"
-        t1 = time.perf_counter()
-        doc = battery_run.run_battery(people, battery("B"), judge,
-                                      ("default", store.load_model("default")), str(report),
-                                      run, ScoringConfig(originality_pool="run"))
-        pics = grids(doc, report)
-        rows = subject_rows(doc)
+        _, pics, rows, t_battery = against_the_drawer(
+            subjects.parse_model_subject(f"{model_dir}@0.5"), args.also, seed,
+            args.responses, cfg.max_len, judge, out / f"seed-{seed}" / "report")
         rows[0]["name"] = "fine-tuned τ 0.5"
         per_seed.append(rows)
         kept = tuned.metadata.get("finetune_selected")
         kept_s = f", kept update {kept['step']}" if kept else ""
         block = (f"## seed {seed}\n\n{table(rows)}\n\nfine-tuning {t_train:.0f} s "
                  f"({cfg.steps} updates x {cfg.batch} drawings{kept_s}), battery "
-                 f"{time.perf_counter() - t1:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
+                 f"{t_battery:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)
-    mean = mean_subjects(per_seed)
-    text.append(f"## mean over seeds {args.seeds}\n\n{table(mean)}\n")
-    print(text[-1])
-    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
-    (out / "result.json").write_text(json.dumps({"per_seed": per_seed, "mean": mean},
-                                                indent=1), encoding="utf-8")
+    write_summary(out, args.seeds, per_seed, text)
 
 
 if __name__ == "__main__":

@@ -84,6 +84,44 @@ def grids(doc: dict, out: Path) -> list[Path]:
     return written
 
 
+def against_the_drawer(agent, also: list[str], seed: int, responses: int, max_len: int,
+                       judge, report: Path) -> tuple[dict, list[Path], list[dict], float]:
+    """The whole battery (Form B) on ``agent`` (a Subject) beside the default drawer at τ
+    0.25 / 0.5 / 1.0 and the ``also`` subjects, judged by ``judge``, surprise under the
+    default drawer, originality pooled over the run: the scores document, the grids, the
+    subject rows and the seconds it took. The subjects' order is fixed, so for one seed the
+    τ baselines draw the same responses whichever agent stands first."""
+    from vinci_cli.creativity import run as battery_run
+    from vinci_cli.creativity import subjects
+    from vinci_cli.creativity.items import battery
+    from vinci_cli.creativity.measures import ScoringConfig
+    from vinci_cli.model import store
+
+    people = [agent] + [subjects.parse_model_subject(f"default@{t}")
+                        for t in (0.25, 0.5, 1.0)] + [
+        subjects.parse_model_subject(a) for a in also]
+    run = battery_run.BatteryConfig(responses=responses, seed=seed, max_len=max_len)
+    t0 = time.perf_counter()
+    doc = battery_run.run_battery(people, battery("B"), judge,
+                                  ("default", store.load_model("default")), str(report),
+                                  run, ScoringConfig(originality_pool="run"))
+    took = time.perf_counter() - t0
+    return doc, grids(doc, report), subject_rows(doc), took
+
+
+def write_summary(out: Path, seeds: list[int], per_seed: list[list[dict]],
+                  text: list[str]) -> None:
+    """Print the mean over seeds and write ``OUT/result.md`` (every seed's block and the
+    mean) and ``OUT/result.json``."""
+    mean = mean_subjects(per_seed)
+    text.append(f"## mean over seeds {seeds}\n\n{table(mean)}\n")
+    print(text[-1])
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
+    (out / "result.json").write_text(json.dumps({"seeds": seeds, "per_seed": per_seed,
+                                                 "mean": mean}, indent=1), encoding="utf-8")
+
+
 def subject_rows(doc: dict) -> list[dict]:
     rows = []
     for s in doc["subjects"]:
@@ -175,14 +213,7 @@ def main() -> None:
                  f"{args.responses} responses\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)
-    mean = mean_subjects(per_seed)
-    block = f"## mean over seeds {args.seeds}\n\n{table(mean)}\n"
-    print(block)
-    text.append(block)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
-    (out / "result.json").write_text(json.dumps({"seeds": args.seeds, "per_seed": per_seed,
-                                                 "mean": mean}, indent=1), encoding="utf-8")
+    write_summary(out, args.seeds, per_seed, text)
 
 
 if __name__ == "__main__":

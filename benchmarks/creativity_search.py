@@ -19,11 +19,9 @@ the one the search (and the fine-tuning) optimised: a held-out judge.
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from pathlib import Path
 
-from creativity_result import grids, mean_subjects, subject_rows, table
+from creativity_result import against_the_drawer, table, write_summary
 
 
 def main() -> None:
@@ -44,13 +42,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    from vinci_cli.creativity import run as battery_run
     from vinci_cli.creativity import subjects
-    from vinci_cli.creativity.items import battery
     from vinci_cli.creativity.judge import RecogniserJudge
-    from vinci_cli.creativity.measures import ScoringConfig
     from vinci_cli.creativity.recogniser import load_recogniser
-    from vinci_cli.model import store
 
     out = Path(args.out)
     judge = RecogniserJudge(load_recogniser(args.judge_recogniser))
@@ -59,31 +53,16 @@ def main() -> None:
         drawer = args.drawer.format(seed=seed)
         agent = (f"best{args.candidates}:{drawer}@0.5" if args.candidates > 1
                  else f"{drawer}@0.5")
-        people = [subjects.parse_model_subject(agent)] + [
-            subjects.parse_model_subject(f"default@{t}") for t in (0.25, 0.5, 1.0)
-        ] + [subjects.parse_model_subject(a) for a in args.also]
-        run = battery_run.BatteryConfig(responses=args.responses, seed=seed,
-                                        max_len=args.max_len)
-        report = out / f"seed-{seed}" / "report"
-        t0 = time.perf_counter()
-        doc = battery_run.run_battery(people, battery("B"), judge,
-                                      ("default", store.load_model("default")), str(report),
-                                      run, ScoringConfig(originality_pool="run"))
-        took = time.perf_counter() - t0
-        pics = grids(doc, report)
-        rows = subject_rows(doc)
+        _, pics, rows, took = against_the_drawer(
+            subjects.parse_model_subject(agent), args.also, seed, args.responses,
+            args.max_len, judge, out / f"seed-{seed}" / "report")
         rows[0]["name"] = f"best of {args.candidates}" if args.candidates > 1 else "agent"
         per_seed.append(rows)
         block = (f"## seed {seed}\n\nagent: {agent}\n\n{table(rows)}\n\nbattery {took:.0f} s "
                  "(every subject)\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)
-    mean = mean_subjects(per_seed)
-    text.append(f"## mean over seeds {args.seeds}\n\n{table(mean)}\n")
-    print(text[-1])
-    (out / "result.md").write_text("\n".join(text), encoding="utf-8")
-    (out / "result.json").write_text(json.dumps({"per_seed": per_seed, "mean": mean},
-                                                indent=1), encoding="utf-8")
+    write_summary(out, args.seeds, per_seed, text)
 
 
 if __name__ == "__main__":
