@@ -29,7 +29,6 @@ from vinci_cli.rewards.registry import load_reward
 from vinci_cli.rl import trainer
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.strokes import as_stroke3
-from vinci_cli.sketch.view import Sketch
 
 DEFAULT_TEMPERATURE = 0.5
 """Sampling temperature of a model subject given without ``@T``."""
@@ -198,11 +197,7 @@ class Responder:
             ]
             if self.search is None:
                 return drawn
-            scores, found = [], []
-            for d in drawn:
-                self.search.reset()
-                scores.append(float(self.search(Sketch.from_strokes(d, n_seed=len(seed_strokes)))))
-                found.append(self.search.label)
+            scores, found = self.search.score_each(drawn, [len(seed_strokes)] * m)
             keep = pick_responses(scores, found, n, NEW_CLASS_BONUS)
             self.last_classes = [self.last_classes[i] for i in keep] if self.last_classes else []
             return [drawn[i] for i in keep]

@@ -183,6 +183,18 @@ class Reward:
                               f"{type(value).__name__}")
         return value
 
+    def score_each(self, drawings: list[np.ndarray],
+                   n_seeds: list[int]) -> tuple[list[float], list[str | None]]:
+        """Each finished stroke-3 drawing's reward, scored afresh (``reset()`` before each:
+        they are separate episodes), and the class the reward recognised in it (None: none,
+        or a reward that does not say). ``n_seeds[i]``: drawing i's seed rows."""
+        scores, labels = [], []
+        for d, n in zip(drawings, n_seeds, strict=True):
+            self.reset()
+            scores.append(float(self(Sketch.from_strokes(d, n_seed=n))))
+            labels.append(self.label)
+        return scores, labels
+
     @property
     def reports_labels(self) -> bool:
         """Whether the plugin has a ``last_label`` at all (a class-rarity bonus needs one)."""

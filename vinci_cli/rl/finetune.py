@@ -39,7 +39,6 @@ from vinci_cli.rewards.registry import load_reward
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.shapes import seed_spec
 from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
-from vinci_cli.sketch.view import Sketch
 
 
 @dataclass(frozen=True)
@@ -213,7 +212,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
                        labels=labels, generator=gen)
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
         ended = [len(n) < config.max_len for n in news]
-        scores, names = _scores(reward, drawn, starts)
+        scores, names = reward.score_each(drawn, [len(x) for x in starts])
         bonus, counts = class_rarity_bonus(names, counts, n_classes, config.diversity_decay)
         views = [decoder_view(s) for s in starts]
         lab = None if labels is None else torch.tensor(labels)
@@ -261,18 +260,6 @@ def _labels(policy: SketchRNN, which: list[int], fitted: list[int | None],
     return [fitted[k] if fitted[k] is not None else int(rng.integers(n_cls)) for k in which]
 
 
-def _scores(reward: Any, drawn: list[np.ndarray],
-            starts: list[np.ndarray]) -> tuple[list[float], list[str | None]]:
-    """Each drawing's reward and the class the reward recognised in it (None: none, or a
-    reward that does not say)."""
-    out, names = [], []
-    for d, s in zip(drawn, starts, strict=True):
-        reward.reset()
-        out.append(float(reward(Sketch.from_strokes(d, n_seed=len(s)))))
-        names.append(reward.label)
-    return out, names
-
-
 @torch.no_grad()
 def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
               fitted: list[int | None], config: FinetuneConfig, n_classes: int) -> float:
@@ -286,6 +273,6 @@ def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
     drawn = sample(policy, len(which), seed_strokes=chosen, temperature=config.eval_temperature,
                    max_len=config.max_len, labels=labels,
                    generator=torch_generator(derive_seed(config.seed, 7)))
-    scores, names = _scores(reward, drawn, chosen)
+    scores, names = reward.score_each(drawn, [len(x) for x in chosen])
     bonus, _ = class_rarity_bonus(names, {}, n_classes, 0.0)
     return float(np.mean(scores) + config.diversity_weight * bonus.mean())
