@@ -7,6 +7,7 @@ per training seed, and their mean.
         [--eval-every N]     # keep the update that scores best on Form A's starts
         [--diversity-weight W]  # pay for classes the policy rarely draws
         [--temperature T]       # train the drawer's density at the τ it is used at
+        [--candidates K]        # learn each start's best of K drawings (expert iteration)
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -35,6 +36,8 @@ def main() -> None:
                     help="w of the class-rarity bonus (vinci finetune --diversity-weight)")
     ap.add_argument("--temperature", type=float, default=1.0,
                     help="τ the training drawings are sampled at (vinci finetune --temperature)")
+    ap.add_argument("--candidates", type=int, default=1,
+                    help="K > 1: learn each start's best of K (vinci finetune --candidates)")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -59,16 +62,18 @@ def main() -> None:
                              kl_weight=args.kl_weight, seed_shapes=starts, seed=seed,
                              eval_every=args.eval_every,
                              diversity_weight=args.diversity_weight,
-                             temperature=args.temperature,
+                             temperature=args.temperature, candidates=args.candidates,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 
         def show(step: int, st: dict, seed: int = seed, t0: float = t0) -> None:
             if step % 10 == 0 or step == 1 or "eval" in st:
                 held = f" held-out {st['eval']:+.4f}" if "eval" in st else ""
+                kept = (f" kept {st['kept']:.0f} at {st['kept_reward']:+.3f}"
+                        if "kept" in st else "")
                 print(f"seed {seed} step {step}: reward {st['reward']:+.3f} recognised "
                       f"{st['recognised']:.0%} classes {st['classes']:.0f} rarity "
-                      f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held} "
+                      f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held}{kept} "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
         tuned = finetune(store.load_model("default"), cfg, show)
@@ -83,7 +88,8 @@ def main() -> None:
         kept = tuned.metadata.get("finetune_selected")
         kept_s = f", kept update {kept['step']}" if kept else ""
         block = (f"## seed {seed}\n\n{table(rows)}\n\nfine-tuning {t_train:.0f} s "
-                 f"({cfg.steps} updates x {cfg.batch} drawings{kept_s}), battery "
+                 f"({cfg.steps} updates x {cfg.batch} starts x {cfg.candidates} drawings"
+                 f"{kept_s}), battery "
                  f"{t_battery:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)

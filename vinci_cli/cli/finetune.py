@@ -65,6 +65,11 @@ def register(app: typer.Typer) -> None:
             "--diversity-weight", help=field_help(
                 FinetuneConfig, "diversity_weight",
                 "w of the bonus for drawing a class the policy rarely draws."))] = None,
+        candidates: Annotated[int | None, typer.Option(
+            "--candidates", min=1, help=field_help(
+                FinetuneConfig, "candidates",
+                "K > 1: learn each start's best of K drawings (distilled generate and "
+                "test) instead of REINFORCE."))] = None,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every draw.")] = 0,
         threads: Annotated[int | None, typer.Option(
             "--threads", min=1, help="torch CPU threads (default: torch's).")] = None,
@@ -84,7 +89,7 @@ def register(app: typer.Typer) -> None:
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
                  "reward_options": parse_options(reward_opt) if reward_opt else None,
                  "eval_every": eval_every, "diversity_weight": diversity_weight,
-                 "temperature": temperature,
+                 "temperature": temperature, "candidates": candidates,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
         if threads is not None:

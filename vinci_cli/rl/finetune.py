@@ -12,7 +12,9 @@ fine-tuning of generative models (Jaques et al. 2017; Ziegler et al. 2019):
 
 with ``π_0`` the frozen starting drawer and the batch mean as the baseline; optionally R
 also pays for the rarity of the recognised class among the policy's recent drawings
-(``diversity_weight``, :func:`class_rarity_bonus`). Only the rows
+(``diversity_weight``, :func:`class_rarity_bonus`). With ``candidates`` K > 1 the reward's
+term is replaced by the likelihood of each start's best of K drawings (:func:`advantages`:
+generate and test, distilled). Only the rows
 the policy drew count (a seed is given, not drawn). ``vinci finetune`` runs it and writes
 the fine-tuned drawer as a model folder; ``benchmarks/creativity_finetune.py`` is the
 experiment (docs/creativity.md).
@@ -88,9 +90,16 @@ class FinetuneConfig:
     Needs a reward that reports ``last_label`` (the creativity rewards do). 0: off."""
     diversity_decay: float = 0.9
     """How much of the class counts each update keeps (0.9: about the last 10 updates)."""
+    candidates: int = 1
+    """K > 1: *distil generate-and-test* instead of REINFORCE's centred reward. Each of the
+    ``batch`` starts gets K candidate drawings; the one scoring best (reward plus the rarity
+    bonus) is kept, if the judge recognised it, and the update maximises the kept drawings'
+    likelihood (expert iteration, Anthony et al. 2017; reward-ranked fine-tuning, Dong et
+    al. 2023) beside the same KL anchor over all K·batch drawings. It teaches the drawer
+    what the ``bestK:`` subject picks (docs/creativity.md). 1: plain REINFORCE."""
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch", "max_len", "eval_samples"):
+        for name in ("steps", "batch", "max_len", "eval_samples", "candidates"):
             if getattr(self, name) < 1:
                 raise FieldError("finetune", name, f"must be >= 1, got {getattr(self, name)}")
         if self.eval_every < 0:
@@ -135,6 +144,29 @@ def class_rarity_bonus(labels: Sequence[str | None], counts: Mapping[str, float]
         if lab is not None:
             out[i] = min(1.0, max(-1.0, math.log(total / (k * new[lab])) / math.log(k)))
     return out, new
+
+
+def advantages(rewards: Tensor, kl: Tensor, kl_weight: float, candidates: int,
+               recognised: Tensor) -> tuple[Tensor, Tensor]:
+    """Each drawing's weight on ``∇ log π_θ(x)`` in the update, and which were kept.
+
+    K = 1 (REINFORCE): ``A = R − β·kl`` centred on the batch mean. K > 1: the drawings are
+    ``len / K`` groups of K consecutive candidates from one start; each group's best reward
+    is kept if ``recognised`` (a group in which the reward's judge recognised nothing
+    teaches nothing; a reward without a judge recognises every drawing) and weighs K, so
+    that the mean over all drawings is the mean log-likelihood of the kept ones (maximum
+    likelihood on the search's choices); the KL anchor's centred ``−β·kl`` applies to every
+    drawing as in REINFORCE.
+    """
+    if candidates == 1:
+        adv = rewards - kl_weight * kl
+        return adv - adv.mean(), torch.ones(len(rewards), dtype=torch.bool)
+    anchor = -kl_weight * kl
+    best = rewards.reshape(-1, candidates).argmax(1)
+    best = best + candidates * torch.arange(len(best))
+    kept = torch.zeros(len(rewards), dtype=torch.bool)
+    kept[best] = recognised[best]
+    return candidates * kept.to(rewards.dtype) + anchor - anchor.mean(), kept
 
 
 def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndarray],
@@ -198,16 +230,17 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
     for step in range(config.steps):
         gen = torch_generator(derive_seed(config.seed, step))
         rng = make_rng(derive_seed(config.seed, step, 1))
-        which = [(step * config.batch + b) % len(seeds) for b in range(config.batch)]
-        starts = [seeds[k] for k in which]
+        k = config.candidates  # K consecutive drawings share a start (and a class)
+        which = [(step * config.batch + b // k) % len(seeds) for b in range(config.batch * k)]
+        starts = [seeds[i] for i in which]
         labels = _labels(policy, which, fitted, rng)
         z = None
         if cfg.conditional and policy.latents is not None:  # as sample() draws a blank page
-            u = torch.rand(config.batch, generator=gen, dtype=torch.float64)
+            u = torch.rand(len(which), generator=gen, dtype=torch.float64)
             z = policy.latents.pick(u, None if labels is None else torch.tensor(labels))
         elif cfg.conditional:
-            z = torch.randn(config.batch, cfg.z_size, generator=gen)
-        drawn = sample(policy, config.batch, seed_strokes=starts, temperature=config.temperature,
+            z = torch.randn(len(which), cfg.z_size, generator=gen)
+        drawn = sample(policy, len(which), seed_strokes=starts, temperature=config.temperature,
                        max_len=config.max_len, z=None if z is None else z.numpy(),
                        labels=labels, generator=gen)
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
@@ -222,9 +255,10 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
             logp0 = drawn_log_prob(prior, views, news, ended, zt, lab, config.temperature)
         r = torch.tensor(scores, dtype=torch.float32)
         r = r + config.diversity_weight * torch.from_numpy(bonus).float()
-        adv = r - config.kl_weight * (logp.detach() - logp0)
-        adv = adv - adv.mean()
-        loss = -(adv * logp).mean()
+        adv, kept = advantages(r, (logp.detach() - logp0).cpu(), config.kl_weight, k,
+                               torch.tensor([n is not None or not reward.reports_labels
+                                             for n in names]))
+        loss = -(adv.to(logp.device) * logp).mean()
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
@@ -233,6 +267,10 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
                  "recognised": float(np.mean([x > -1.0 for x in scores])),
                  "classes": float(len({n for n in names if n is not None})),
                  "rarity": float(bonus.mean())}
+        if k > 1:
+            stats["kept"] = float(kept.sum())
+            stats["kept_reward"] = (float(np.mean(np.asarray(scores)[kept.numpy()]))
+                                    if kept.any() else float("nan"))
         if config.eval_every and (step + 1) % config.eval_every == 0:
             stats["eval"] = _evaluate(policy, reward, held_out, held_fit, config, n_classes)
             if stats["eval"] > best[0]:
