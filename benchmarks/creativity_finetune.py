@@ -8,6 +8,7 @@ per training seed, and their mean.
         [--diversity-weight W]  # pay for classes the policy rarely draws
         [--temperature T]       # train the drawer's density at the τ it is used at
         [--candidates K]        # learn each start's best of K drawings (expert iteration)
+        [--learn ideas]         # learn which class to draw from each start, drawer frozen
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -38,6 +39,11 @@ def main() -> None:
                     help="τ the training drawings are sampled at (vinci finetune --temperature)")
     ap.add_argument("--candidates", type=int, default=1,
                     help="K > 1: learn each start's best of K (vinci finetune --candidates)")
+    ap.add_argument("--learn", choices=("drawer", "ideas"), default="drawer",
+                    help="what learns (vinci finetune --learn): the drawer's weights or its "
+                    "idea policy")
+    ap.add_argument("--ideas-lr", type=float, default=0.05,
+                    help="Adam's rate on the idea policy (vinci finetune --ideas-learning-rate)")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -63,6 +69,7 @@ def main() -> None:
                              eval_every=args.eval_every,
                              diversity_weight=args.diversity_weight,
                              temperature=args.temperature, candidates=args.candidates,
+                             learn=args.learn, ideas_learning_rate=args.ideas_lr,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 
@@ -71,6 +78,7 @@ def main() -> None:
                 held = f" held-out {st['eval']:+.4f}" if "eval" in st else ""
                 kept = (f" kept {st['kept']:.0f} at {st['kept_reward']:+.3f}"
                         if "kept" in st else "")
+                kept += f" entropy {st['entropy']:.2f}" if "entropy" in st else ""
                 print(f"seed {seed} step {step}: reward {st['reward']:+.3f} recognised "
                       f"{st['recognised']:.0%} classes {st['classes']:.0f} rarity "
                       f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held}{kept} "

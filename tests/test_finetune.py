@@ -12,7 +12,13 @@ from vinci_cli.errors import FieldError, InputError
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.store import load_model
-from vinci_cli.rl.finetune import FinetuneConfig, class_rarity_bonus, drawn_log_prob, finetune
+from vinci_cli.rl.finetune import (
+    FinetuneConfig,
+    advantages,
+    class_rarity_bonus,
+    drawn_log_prob,
+    finetune,
+)
 from vinci_cli.seeding import torch_generator
 from vinci_cli.sketch.shapes import seed_spec
 
@@ -148,12 +154,83 @@ def test_finetune_diversity_bonus_changes_the_update(drawer, monkeypatch):
         finetune(drawer, FinetuneConfig(**base, reward="black-pixels", diversity_weight=1.0))
 
 
+def test_advantages_reinforce_and_best_of_k():
+    r = torch.tensor([0.2, -1.0, 0.5, 0.1])
+    kl = torch.tensor([0.4, 0.0, -0.2, 0.2])
+    yes = torch.ones(4, dtype=torch.bool)
+    # K = 1: REINFORCE's centred R - beta*kl, every drawing counts
+    adv, kept = advantages(r, kl, 0.5, 1, yes)
+    want = (r - 0.5 * kl) - (r - 0.5 * kl).mean()
+    assert torch.allclose(adv, want) and bool(kept.all())
+    # K = 2: groups (0,1) and (2,3); their best (0 and 2) weigh K, the anchor is centred
+    adv, kept = advantages(r, kl, 0.5, 2, yes)
+    assert kept.tolist() == [True, False, True, False]
+    anchor = -0.5 * kl
+    assert torch.allclose(adv, 2 * kept.float() + anchor - anchor.mean())
+    # with no anchor the update is the mean log-likelihood of the kept drawings
+    logp = torch.tensor([-3.0, -5.0, -7.0, -11.0])
+    adv0, _ = advantages(r, kl, 0.0, 2, yes)
+    assert float((adv0 * logp).mean()) == pytest.approx((-3.0 - 7.0) / 2)
+    # a group whose best the judge did not recognise keeps nothing
+    _, kept = advantages(r, kl, 0.5, 2, torch.tensor([False, True, True, True]))
+    assert kept.tolist() == [False, False, True, False]
+
+
+class _Recorder:
+    """A reward paying for ink to the right, remembering every drawing it scored."""
+
+    def __init__(self) -> None:
+        self.last_label: str | None = None
+        self.seen: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self.last_label = None
+
+    def __call__(self, sketch) -> float:
+        self.seen.append(sketch.strokes.copy())
+        self.last_label = "any"
+        return float(sketch.strokes[:, 0].sum())
+
+
+def test_finetune_with_candidates_learns_each_starts_best(drawer, monkeypatch):
+    import vinci_cli.rl.finetune as ft
+    from vinci_cli.rewards.registry import load_reward
+
+    rec = _Recorder()
+    monkeypatch.setattr(ft, "load_reward", lambda name, opts: load_reward(rec, {}))
+    calls: list[tuple] = []
+
+    def spy(model, *args):
+        calls.append(args)
+        return drawn_log_prob(model, *args)
+
+    monkeypatch.setattr(ft, "drawn_log_prob", spy)
+    cfg = FinetuneConfig(steps=1, batch=2, candidates=3, max_len=8, kl_weight=0.0,
+                         seed_shapes=("blank", "circle"), learning_rate=1e-4,
+                         temperature=0.5)
+    seen: list[dict] = []
+    tuned = finetune(drawer, cfg, lambda step, st: seen.append(st))
+    assert len(rec.seen) == 6 and seen[0]["kept"] == 2  # 2 starts x 3 candidates, 2 kept
+    score = [float(d[:, 0].sum()) for d in rec.seen]
+    best = [int(np.argmax(score[i:i + 3])) + i for i in (0, 3)]
+    assert seen[0]["kept_reward"] == pytest.approx(np.mean([score[i] for i in best]))
+    views, news, ended, z, lab, tau = calls[0]
+    assert all(len(v) == 0 for v in views[:3]) and all(len(v) > 0 for v in views[3:])
+    before = drawn_log_prob(drawer.float(), views, news, ended, z, lab, tau).detach()
+    after = drawn_log_prob(tuned, views, news, ended, z, lab, tau).detach()
+    gain = after - before
+    others = [i for i in range(6) if i not in best]
+    # it learnt the chosen drawings, more than those it did not choose
+    assert float(gain[best].mean()) > 0
+    assert float(gain[best].mean()) > float(gain[others].mean())
+
+
 @pytest.mark.parametrize("field,value", [("steps", 0), ("kl_weight", -1.0),
                                          ("learning_rate", 0.0), ("eval_every", -1),
                                          ("eval_shapes", ("egg@big",)),
                                          ("eval_samples", 0), ("eval_temperature", 0.0),
                                          ("diversity_weight", -0.5), ("temperature", 0.0),
-                                         ("diversity_decay", 1.5)])
+                                         ("diversity_decay", 1.5), ("candidates", 0)])
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises((FieldError, InputError), match=field if field != "eval_shapes"
                        else "egg@big"):
@@ -183,6 +260,19 @@ def test_cli_finetune_writes_a_model_that_draws(tmp_path, runner):
                               "-o", str(out)])
     assert res.exit_code == 2
     assert "--output" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_cli_finetune_with_candidates_records_them(tmp_path, runner):
+    from vinci_cli.cli import app
+
+    out = tmp_path / "distilled"
+    res = runner.invoke(app, ["finetune", "--reward", "black-pixels", "--steps", "1",
+                              "--batch", "1", "--candidates", "2", "--max-len", "4",
+                              "--seed-shape", "circle", "--threads", "1", "-o", str(out)])
+    assert res.exit_code == 0, res.stderr
+    assert load_model(str(out)).metadata["finetune"]["candidates"] == 2
+    res = runner.invoke(app, ["finetune", "--candidates", "0", "-o", str(tmp_path / "y")])
+    assert res.exit_code == 2 and "--candidates" in res.stderr
 
 
 def test_cli_finetune_bad_seed_shape_is_one_line(tmp_path, runner):

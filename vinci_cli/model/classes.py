@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vinci_cli.model.ideas import sample_ideas
 from vinci_cli.model.sampling import decoder_view
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import SketchRNN
@@ -97,12 +98,28 @@ def fit_labels(model: SketchRNN, seed_strokes: np.ndarray, bank: Any = None) -> 
 
 def choose_labels(model: SketchRNN, seed_strokes: np.ndarray, n: int,
                   rng: np.random.Generator) -> list[int]:
-    """Classes for ``n`` drawings with no class given: drawn at random on a blank page, the
-    best-fitting class (:func:`fit_labels`) of the seed as the decoder reads it
-    (:func:`~vinci_cli.model.sampling.decoder_view`) when continuing a seed."""
+    """Classes for ``n`` drawings with no class given. A model with a learnt idea policy
+    (:mod:`vinci_cli.model.ideas`) draws each from ``π(c | seed)``; otherwise a blank page
+    takes classes drawn at random and a seed the best-fitting class (:func:`fit_labels`) of
+    the seed as the decoder reads it (:func:`~vinci_cli.model.sampling.decoder_view`)."""
+    if model.ideas is not None:
+        fits = class_fits(model, [seed_strokes])
+        return sample_ideas(model.ideas, np.repeat(fits, n, axis=0), rng.random(n))
     if len(seed_strokes) == 0:
         return random_labels(model, n, rng)
     return [fit_labels(model, decoder_view(as_stroke3(seed_strokes)))] * n
+
+
+def class_fits(model: SketchRNN, seeds: list[np.ndarray]) -> np.ndarray:
+    """``f (n, C)``: minus each seed's per-step NLL (``vinci score``) under each class of
+    ``model``, the seed as the decoder reads it; rows of zeros for blank pages. Its argmax is
+    :func:`fit_labels`' class."""
+    out = np.zeros((len(seeds), len(model.config.classes)))
+    drawn = [i for i, s in enumerate(seeds) if len(s)]
+    if drawn:
+        views = [decoder_view(as_stroke3(seeds[i])) for i in drawn]
+        out[drawn] = -sketch_nll(all_classes(model), views).T
+    return out
 
 
 def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[int]:

@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_bytes, write_json
+from vinci_cli.model.ideas import IDEAS_FILE, IdeaPolicy, load_ideas, save_ideas
 from vinci_cli.model.latents import LATENTS_FILE, LatentBank, load_latents, save_latents
 from vinci_cli.model.lstm import (
     LNParams,
@@ -313,6 +314,9 @@ class SketchRNN(nn.Module):
         self.latents: LatentBank | None = None
         """Posterior means to draw z from instead of the prior (:mod:`vinci_cli.model.latents`);
         saved beside the weights."""
+        self.ideas: IdeaPolicy | None = None
+        """A learnt choice of class given the start (:mod:`vinci_cli.model.ideas`), used when
+        no class is asked for; saved beside the weights."""
         self.encoder = Encoder(self.config, init=False) if self.config.conditional else None
         self.decoder = Decoder(self.config, init=False)
         self.class_embedding = (
@@ -542,7 +546,8 @@ class SketchRNN(nn.Module):
         metadata: dict[str, Any] | None = None,
     ) -> Path:
         """Write ``model.safetensors`` (+ ``latents.safetensors`` when the model has a latent
-        bank) + ``config.json`` into ``directory`` (atomic files).
+        bank, ``ideas.safetensors`` when it has an idea policy) + ``config.json`` into
+        ``directory`` (atomic files).
 
         ``float16`` stores the weights at half precision (loaded back as float32).
         The config is written last, so a directory with a config always has its weights.
@@ -558,6 +563,10 @@ class SketchRNN(nn.Module):
             save_latents(out, self.latents)
         elif (out / LATENTS_FILE).exists():
             (out / LATENTS_FILE).unlink()  # a stale bank must not pair with new weights
+        if self.ideas is not None:
+            save_ideas(out, self.ideas)
+        elif (out / IDEAS_FILE).exists():
+            (out / IDEAS_FILE).unlink()
         write_json(
             out / CONFIG_FILE,
             {
@@ -620,6 +629,8 @@ class SketchRNN(nn.Module):
         model.load_state_dict(tensors)
         if config.conditional:
             model.latents = load_latents(path, config.z_size, len(config.classes))
+        if config.classes:
+            model.ideas = load_ideas(path, len(config.classes))
         model.eval()
         return model.to(device)
 

@@ -43,6 +43,10 @@ from vinci_cli.sketch.shapes import seed_spec
 from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
 
 
+LEARN = ("drawer", "ideas")
+"""What ``vinci finetune`` can train (:attr:`FinetuneConfig.learn`)."""
+
+
 @dataclass(frozen=True)
 class FinetuneConfig:
     """Hyperparameters of :func:`finetune` (no paper default: the Vinci paper uses DDPG)."""
@@ -90,6 +94,13 @@ class FinetuneConfig:
     Needs a reward that reports ``last_label`` (the creativity rewards do). 0: off."""
     diversity_decay: float = 0.9
     """How much of the class counts each update keeps (0.9: about the last 10 updates)."""
+    learn: str = "drawer"
+    """What learns: ``drawer`` (its weights, the policy of the strokes) or ``ideas`` (its
+    idea policy, which class it draws from each start, with the drawer frozen:
+    :mod:`vinci_cli.rl.ideas`)."""
+    ideas_learning_rate: float = 0.05
+    """Adam's rate on the idea policy's class biases and fit-to-class map (``learn =
+    "ideas"``): they are logits, where a step of 0.05 changes a class's odds by about 5 %."""
     candidates: int = 1
     """K > 1: *distil generate-and-test* instead of REINFORCE's centred reward. Each of the
     ``batch`` starts gets K candidate drawings; the one scoring best (reward plus the rarity
@@ -111,8 +122,15 @@ class FinetuneConfig:
                 raise FieldError("finetune", name, "must be > 0")
         for spec in self.eval_shapes:
             seed_spec(spec)
-        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
-            raise FieldError("finetune", "learning_rate", "must be > 0")
+        for name in ("learning_rate", "ideas_learning_rate"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise FieldError("finetune", name, "must be > 0")
+        if self.learn not in LEARN:
+            raise FieldError("finetune", "learn", f"must be one of {', '.join(LEARN)}, got "
+                             f"{self.learn!r}")
+        if self.learn == "ideas" and self.candidates != 1:
+            raise FieldError("finetune", "candidates", "best-of-K distils into the drawer; "
+                             "with learn = ideas it must be 1")
         if not (math.isfinite(self.kl_weight) and self.kl_weight >= 0):
             raise FieldError("finetune", "kl_weight", "must be >= 0")
         if not (math.isfinite(self.diversity_weight) and self.diversity_weight >= 0):
@@ -205,7 +223,12 @@ def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndar
 
 def finetune(model: SketchRNN, config: FinetuneConfig,
              on_step: Callable[[int, dict[str, float]], None] | None = None) -> SketchRNN:
-    """A copy of ``model`` fine-tuned by :data:`FinetuneConfig` (the model is not changed)."""
+    """A copy of ``model`` fine-tuned by :data:`FinetuneConfig` (the model is not changed);
+    with ``learn = "ideas"``, :func:`vinci_cli.rl.ideas.learn_ideas`."""
+    if config.learn == "ideas":
+        from vinci_cli.rl.ideas import learn_ideas  # it builds on this module's helpers
+
+        return learn_ideas(model, config, on_step)
     policy = copy.deepcopy(model).float()
     prior = copy.deepcopy(model).float().eval().requires_grad_(False)
     policy.eval()  # no dropout: the sampled density is the one trained
@@ -300,14 +323,19 @@ def _labels(policy: SketchRNN, which: list[int], fitted: list[int | None],
 
 @torch.no_grad()
 def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
-              fitted: list[int | None], config: FinetuneConfig, n_classes: int) -> float:
+              fitted: list[int | None], config: FinetuneConfig, n_classes: int,
+              choose: Callable[[list[int], np.random.Generator], list[int] | None] | None = None
+              ) -> float:
     """Mean reward (with the class-rarity bonus among these drawings alone) of
     ``eval_samples`` drawings per held-out start at the evaluation temperature, drawn with
     the same noise every time (common random numbers, so two evaluations differ by the
-    policy, not by luck)."""
+    policy, not by luck). ``choose(which, rng)``: the drawings' classes (default: each
+    start's fitted class, a random one on a blank page)."""
     which = [k for k in range(len(starts)) for _ in range(config.eval_samples)]
     chosen = [starts[k] for k in which]
-    labels = _labels(policy, which, fitted, make_rng(derive_seed(config.seed, 7, 1)))
+    rng = make_rng(derive_seed(config.seed, 7, 1))
+    labels = (choose(which, rng) if choose is not None
+              else _labels(policy, which, fitted, rng))
     drawn = sample(policy, len(which), seed_strokes=chosen, temperature=config.eval_temperature,
                    max_len=config.max_len, labels=labels,
                    generator=torch_generator(derive_seed(config.seed, 7)))
