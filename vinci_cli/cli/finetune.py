@@ -21,8 +21,10 @@ def register(app: typer.Typer) -> None:
     def finetune(
         output: Annotated[Path, typer.Option(
             "--output", "-o", metavar="DIR", help="The new model folder (empty or new).")],
-        reward: Annotated[str, typer.Option(
-            "--reward", help="The reward each finished drawing is scored by.")] = "creative",
+        reward: Annotated[str | None, typer.Option(
+            "--reward", help=field_help(FinetuneConfig, "reward",
+                                        "The reward each finished drawing is scored by."))
+        ] = None,
         reward_opt: Annotated[list[str] | None, typer.Option(
             "--reward-opt", metavar="KEY=VALUE", help="Reward option (repeatable).")] = None,
         model: Annotated[str, typer.Option(
@@ -65,16 +67,30 @@ def register(app: typer.Typer) -> None:
             "--diversity-weight", help=field_help(
                 FinetuneConfig, "diversity_weight",
                 "w of the bonus for drawing a class the policy rarely draws."))] = None,
+        learn: Annotated[str | None, typer.Option(
+            "--learn", metavar="drawer|ideas", help=field_help(
+                FinetuneConfig, "learn", "What learns: the drawer's weights, or its ideas "
+                "(which class it draws from each start, the drawer frozen)."))] = None,
+        ideas_learning_rate: Annotated[float | None, typer.Option(
+            "--ideas-learning-rate", help=field_help(
+                FinetuneConfig, "ideas_learning_rate", "Adam's rate on the idea policy."))
+        ] = None,
         candidates: Annotated[int | None, typer.Option(
             "--candidates", min=1, help=field_help(
                 FinetuneConfig, "candidates",
                 "K > 1: learn each start's best of K drawings (distilled generate and "
                 "test) instead of REINFORCE."))] = None,
-        seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every draw.")] = 0,
+        config_file: Annotated[Path | None, typer.Option(
+            "--config", metavar="FILE", help="TOML file with a [finetune] table of these "
+            "settings (field names as in FinetuneConfig); options given here override it.")
+        ] = None,
+        seed: Annotated[int | None, typer.Option(
+            "--seed", min=0, help="Seed of every draw. [default: 0]")] = None,
         threads: Annotated[int | None, typer.Option(
             "--threads", min=1, help="torch CPU threads (default: torch's).")] = None,
     ) -> None:
-        """Fine-tune the drawer on a reward (REINFORCE with a KL anchor); writes a model."""
+        """Fine-tune the drawer on a reward (REINFORCE with a KL anchor), or learn its ideas
+        (--learn ideas); writes a model."""
         import dataclasses
 
         import torch
@@ -89,9 +105,10 @@ def register(app: typer.Typer) -> None:
                  "seed": seed, "seed_shapes": _seed_shapes(seed_shape, battery),
                  "reward_options": parse_options(reward_opt) if reward_opt else None,
                  "eval_every": eval_every, "diversity_weight": diversity_weight,
-                 "temperature": temperature, "candidates": candidates,
+                 "temperature": temperature, "candidates": candidates, "learn": learn,
+                 "ideas_learning_rate": ideas_learning_rate,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
-        config = FinetuneConfig(**{k: v for k, v in given.items() if v is not None})
+        config = _config(config_file, {k: v for k, v in given.items() if v is not None})
         if threads is not None:
             torch.set_num_threads(threads)
         drawer = load_model(model)
@@ -119,9 +136,37 @@ def register(app: typer.Typer) -> None:
         chosen = tuned.metadata.get("finetune_selected")
         kept = (f"; kept update {chosen['step']} (held-out reward {chosen['eval_reward']:+.4f})"
                 if chosen else "")
-        console.print(f"fine-tuned {model} on {reward} in {took:.0f} s ({config.steps} "
+        console.print(f"fine-tuned {model} on {config.reward} in {took:.0f} s ({config.steps} "
                       f"updates × {config.batch} drawings{kept}) → {output}; draw with vinci "
                       f"draw --model {output}", markup=False)
+
+
+def _config(path: Path | None, flags: dict[str, object]) -> FinetuneConfig:
+    """The ``[finetune]`` table of ``--config`` (if given) with the options over it, built
+    and checked as one :class:`FinetuneConfig`; a bad field is one InputError naming it and
+    where it came from."""
+    from vinci_cli.errors import InputError
+    from vinci_cli.rl.config import build_section, read_toml
+
+    values: dict[str, object] = {}
+    if path is not None:
+        data = read_toml(path)
+        other = sorted(set(data) - {"finetune"})
+        if other:
+            raise InputError(f"--config {str(path)!r}: unknown table {other[0]!r} (vinci "
+                             "finetune reads one [finetune] table)")
+        table = data.get("finetune", {})
+        if not isinstance(table, dict):
+            raise InputError(f"--config {str(path)!r}: [finetune] must be a table")
+        values = dict(table)
+    values.update(flags)
+
+    def label(name: str) -> str:
+        if name in flags:
+            return f"--{name.replace('_', '-')}"
+        return f"[finetune] {name} in {path}" if path is not None else name
+
+    return build_section(FinetuneConfig, "finetune", values, label)
 
 
 def _eval_shapes(names: list[str] | None, battery: bool) -> tuple[str, ...] | None:

@@ -273,9 +273,15 @@ def _check_type(value: Any, hint: Any) -> tuple[bool, Any]:
 
 
 def _build(section: str, values: Mapping[str, Any], label: Callable[[str], str]) -> Any:
-    """The section's dataclass from ``values``: unknown keys, wrong types and the
-    dataclass's own checks all become one InputError naming ``label(field)``."""
-    cls = SECTIONS[section]
+    return build_section(SECTIONS[section], section, values, label)
+
+
+def build_section(cls: type, section: str, values: Mapping[str, Any],
+                  label: Callable[[str], str]) -> Any:
+    """The frozen dataclass ``cls`` of TOML table ``[section]`` from ``values``: unknown
+    keys, wrong types and the dataclass's own checks all become one InputError naming
+    ``label(field)`` (``vinci train``'s sections; ``vinci finetune --config``'s
+    ``[finetune]``)."""
     hints = _hints(cls)
     unknown = sorted(set(values) - set(hints))
     if unknown:
@@ -338,12 +344,11 @@ def flag_layer(values: Mapping[str, Mapping[str, Any]]) -> Layer:
     return Layer("flag", kept, _flag_label)
 
 
-def file_layer(path: str | Path, notes: list[str] | None = None) -> Layer:
-    """A TOML file with ``[env]``, ``[ddpg]``, ``[train]`` tables (or the old flat layout,
-    converted with a deprecation note appended to ``notes``)."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A ``--config`` TOML file as a dict (size-limited read); InputError naming the file."""
     p = Path(path)
     try:
-        data = tomllib.loads(limits.read_bytes(p, f"--config {str(p)!r}").decode("utf-8"))
+        return tomllib.loads(limits.read_bytes(p, f"--config {str(p)!r}").decode("utf-8"))
     except FileNotFoundError:
         raise InputError(f"--config {str(p)!r}: no such file") from None
     except IsADirectoryError:
@@ -354,7 +359,13 @@ def file_layer(path: str | Path, notes: list[str] | None = None) -> Layer:
         raise InputError(f"--config {str(p)!r}: nested too deeply to read") from None
     except OSError as exc:
         raise InputError(f"--config {str(p)!r}: cannot be read ({exc.strerror or exc})") from None
-    values = sections_of(data, f"--config {str(p)!r}", notes)
+
+
+def file_layer(path: str | Path, notes: list[str] | None = None) -> Layer:
+    """A TOML file with ``[env]``, ``[ddpg]``, ``[train]`` tables (or the old flat layout,
+    converted with a deprecation note appended to ``notes``)."""
+    p = Path(path)
+    values = sections_of(read_toml(p), f"--config {str(p)!r}", notes)
     return Layer("file", values, lambda s, n: f"[{s}] {n} in {p}")
 
 

@@ -42,7 +42,6 @@ from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.shapes import seed_spec
 from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
 
-
 LEARN = ("drawer", "ideas")
 """What ``vinci finetune`` can train (:attr:`FinetuneConfig.learn`)."""
 
