@@ -39,6 +39,8 @@ def main() -> None:
                     help="τ the training drawings are sampled at (vinci finetune --temperature)")
     ap.add_argument("--candidates", type=int, default=1,
                     help="K > 1: learn each start's best of K (vinci finetune --candidates)")
+    ap.add_argument("--diversity-per-start", action="store_true",
+                    help="count classes per start (vinci finetune --diversity-per-start)")
     ap.add_argument("--learn", choices=("drawer", "ideas"), default="drawer",
                     help="what learns (vinci finetune --learn): the drawer's weights or its "
                     "idea policy")
@@ -70,6 +72,7 @@ def main() -> None:
                              diversity_weight=args.diversity_weight,
                              temperature=args.temperature, candidates=args.candidates,
                              learn=args.learn, ideas_learning_rate=args.ideas_lr,
+                             diversity_per_start=args.diversity_per_start,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 

@@ -18,6 +18,7 @@ from vinci_cli.rl.finetune import (
     class_rarity_bonus,
     drawn_log_prob,
     finetune,
+    scoped_rarity_bonus,
 )
 from vinci_cli.seeding import torch_generator
 from vinci_cli.sketch.shapes import seed_spec
@@ -121,6 +122,22 @@ def test_class_rarity_bonus_pays_for_rare_classes():
     # decay 1 keeps every count, 0 forgets the past
     assert class_rarity_bonus(["a"], {"a": 2.0}, 4, 1.0)[1] == {"a": 3.0}
     assert class_rarity_bonus(["b"], {"a": 2.0}, 4, 0.0)[1] == {"a": 0.0, "b": 1.0}
+
+
+def test_rarity_per_start_counts_each_start_apart():
+    labels = ["rain", "rain", "rain", "pool"]
+    # over all drawings rain is common; per start, start 0's one rain is its only class
+    # and start 1's two rains are as common there as its pool
+    one, c1 = scoped_rarity_bonus(labels, [None] * 4, {}, 24, 0.9)
+    want, _ = class_rarity_bonus(labels, {}, 24, 0.9)
+    assert np.array_equal(one, want) and set(c1) == {None}
+    per, c2 = scoped_rarity_bonus(labels, [0, 1, 1, 1], {}, 24, 0.9)
+    assert per[0] == -1.0  # the only class drawn from start 0
+    assert per[1] == per[2] < per[3]  # start 1: rain twice, pool once
+    assert c2 == {0: {"rain": 1.0}, 1: {"rain": 2.0, "pool": 1.0}}
+    # a scope's counts decay only when it recurs
+    _, c3 = scoped_rarity_bonus(["pool"], [1], c2, 24, 0.5)
+    assert c3 == {0: {"rain": 1.0}, 1: {"rain": 1.0, "pool": 1.5}}
 
 
 class _Labelled:

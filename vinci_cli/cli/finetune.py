@@ -67,6 +67,11 @@ def register(app: typer.Typer) -> None:
             "--diversity-weight", help=field_help(
                 FinetuneConfig, "diversity_weight",
                 "w of the bonus for drawing a class the policy rarely draws."))] = None,
+        diversity_per_start: Annotated[bool | None, typer.Option(
+            "--diversity-per-start/--diversity-over-all", help=field_help(
+                FinetuneConfig, "diversity_per_start",
+                "Count the rarity bonus's classes per start, not over all drawings."))
+        ] = None,
         learn: Annotated[str | None, typer.Option(
             "--learn", metavar="drawer|ideas", help=field_help(
                 FinetuneConfig, "learn", "What learns: the drawer's weights, or its ideas "
@@ -107,6 +112,7 @@ def register(app: typer.Typer) -> None:
                  "eval_every": eval_every, "diversity_weight": diversity_weight,
                  "temperature": temperature, "candidates": candidates, "learn": learn,
                  "ideas_learning_rate": ideas_learning_rate,
+                 "diversity_per_start": diversity_per_start,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = _config(config_file, {k: v for k, v in given.items() if v is not None})
         if threads is not None:

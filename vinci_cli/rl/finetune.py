@@ -93,6 +93,11 @@ class FinetuneConfig:
     Needs a reward that reports ``last_label`` (the creativity rewards do). 0: off."""
     diversity_decay: float = 0.9
     """How much of the class counts each update keeps (0.9: about the last 10 updates)."""
+    diversity_per_start: bool = False
+    """Count the classes per start instead of over all the policy's drawings: a class is rare
+    if it is rare among the recent drawings *from that figure*. The battery's originality
+    and per-item flexibility are per item; counted over all drawings, an idea policy
+    answered 23 of 44 items with the same class (docs/creativity.md)."""
     learn: str = "drawer"
     """What learns: ``drawer`` (its weights, the policy of the strokes) or ``ideas`` (its
     idea policy, which class it draws from each start, with the drawer frozen:
@@ -186,6 +191,21 @@ def advantages(rewards: Tensor, kl: Tensor, kl_weight: float, candidates: int,
     return candidates * kept.to(rewards.dtype) + anchor - anchor.mean(), kept
 
 
+def scoped_rarity_bonus(labels: Sequence[str | None], scopes: Sequence[Any],
+                        counts: Mapping[Any, Mapping[str, float]], n_classes: int,
+                        decay: float) -> tuple[np.ndarray, dict[Any, dict[str, float]]]:
+    """:func:`class_rarity_bonus` within each scope (drawing i's is ``scopes[i]``: one scope
+    for all, or its start); ``counts`` per scope, a scope's decayed only when it recurs."""
+    out = np.zeros(len(labels))
+    new = {k: dict(v) for k, v in counts.items()}
+    for scope in dict.fromkeys(scopes):
+        idx = [i for i, sc in enumerate(scopes) if sc == scope]
+        bonus, new[scope] = class_rarity_bonus([labels[i] for i in idx], counts.get(scope, {}),
+                                               n_classes, decay)
+        out[idx] = bonus
+    return out, new
+
+
 def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndarray],
                    ended: list[bool], z: Tensor | None, labels: Tensor | None,
                    temperature: float = 1.0) -> Tensor:
@@ -238,7 +258,7 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         raise FieldError("finetune", "diversity_weight", f"reward {config.reward!r} does not "
                          "say which class it recognised (no last_label)")
     n_classes = len(policy.config.classes) if has_classes(policy) else 0
-    counts: dict[str, float] = {}
+    counts: dict[Any, dict[str, float]] = {}
     seeds = [seed_spec(s) for s in config.seed_shapes]
     # a seed's class is fitted once, under the starting drawer (a blank page draws one)
     fitted = _fit(prior, seeds)
@@ -268,7 +288,8 @@ def finetune(model: SketchRNN, config: FinetuneConfig,
         news = [d[len(s):] for d, s in zip(drawn, starts, strict=True)]
         ended = [len(n) < config.max_len for n in news]
         scores, names = reward.score_each(drawn, [len(x) for x in starts])
-        bonus, counts = class_rarity_bonus(names, counts, n_classes, config.diversity_decay)
+        bonus, counts = scoped_rarity_bonus(names, _scopes(which, config), counts, n_classes,
+                                            config.diversity_decay)
         views = [decoder_view(s) for s in starts]
         lab = None if labels is None else torch.tensor(labels)
         zt = None if z is None else z.to(policy.device)
@@ -339,5 +360,10 @@ def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
                    max_len=config.max_len, labels=labels,
                    generator=torch_generator(derive_seed(config.seed, 7)))
     scores, names = reward.score_each(drawn, [len(x) for x in chosen])
-    bonus, _ = class_rarity_bonus(names, {}, n_classes, 0.0)
+    bonus, _ = scoped_rarity_bonus(names, _scopes(which, config), {}, n_classes, 0.0)
     return float(np.mean(scores) + config.diversity_weight * bonus.mean())
+
+
+def _scopes(which: list[int], config: FinetuneConfig) -> list[int | None]:
+    """Each drawing's rarity scope: its start, or one for all (``diversity_per_start``)."""
+    return list(which) if config.diversity_per_start else [None] * len(which)

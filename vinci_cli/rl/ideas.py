@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,7 +32,7 @@ from vinci_cli.model.ideas import IdeaPolicy, idea_logits, sample_ideas
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.rewards.registry import load_reward
-from vinci_cli.rl.finetune import FinetuneConfig, _evaluate, class_rarity_bonus
+from vinci_cli.rl.finetune import FinetuneConfig, _evaluate, _scopes, scoped_rarity_bonus
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.shapes import seed_spec
 
@@ -77,7 +78,7 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
     if config.eval_every:
         best = (evaluate(), 0, current())
     baseline: dict[int, float] = {}
-    counts: dict[str, float] = {}
+    counts: dict[Any, dict[str, float]] = {}
     for step in range(config.steps):
         gen = torch_generator(derive_seed(config.seed, step))
         rng = make_rng(derive_seed(config.seed, step, 1))
@@ -92,7 +93,8 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
                        temperature=config.temperature, max_len=config.max_len, z=z,
                        labels=labels, generator=gen)
         scores, names = reward.score_each(drawn, [len(seeds[i]) for i in which])
-        bonus, counts = class_rarity_bonus(names, counts, n_classes, config.diversity_decay)
+        bonus, counts = scoped_rarity_bonus(names, _scopes(which, config), counts, n_classes,
+                                            config.diversity_decay)
         r = np.asarray(scores) + config.diversity_weight * bonus
         adv = np.array([r[b] - baseline.get(i, float(np.mean(r[np.array(which) == i])))
                         for b, i in enumerate(which)])
