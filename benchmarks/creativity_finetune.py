@@ -60,6 +60,7 @@ def main() -> None:
     from vinci_cli.creativity.recogniser import load_recogniser
     from vinci_cli.model import store
     from vinci_cli.rl.finetune import FinetuneConfig, finetune
+    from vinci_cli.rl.ideas import learn_ideas
 
     out = Path(args.out)
     judge = RecogniserJudge(load_recogniser())
@@ -87,7 +88,8 @@ def main() -> None:
                       f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held}{kept} "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
-        tuned = finetune(store.load_model("default"), cfg, show)
+        run = learn_ideas if args.learn == "ideas" else finetune
+        tuned = run(store.load_model("default"), cfg, show)
         t_train = time.perf_counter() - t0
         model_dir = out / f"seed-{seed}" / "drawer"
         tuned.save(model_dir)

@@ -19,6 +19,7 @@ from vinci_cli.model.ideas import (
 from vinci_cli.model.sampling import decoder_view
 from vinci_cli.model.store import load_model
 from vinci_cli.rl.finetune import FinetuneConfig, finetune
+from vinci_cli.rl.ideas import learn_ideas
 from vinci_cli.sketch.shapes import seed_spec
 
 
@@ -128,7 +129,7 @@ def test_learning_ideas_moves_the_choice_to_what_pays(drawer, monkeypatch):
     base = dict(learn="ideas", steps=30, batch=16, seed_shapes=("blank", "circle"),
                 ideas_learning_rate=0.2)
     seen: list[dict] = []
-    tuned = finetune(drawer, FinetuneConfig(**base, kl_weight=0.0),
+    tuned = learn_ideas(drawer, FinetuneConfig(**base, kl_weight=0.0),
                      lambda step, st: seen.append(st))
     f = class_fits(drawer, [seed_spec("blank"), seed_spec("circle")])
     p = idea_probs(tuned.ideas, f)
@@ -136,10 +137,12 @@ def test_learning_ideas_moves_the_choice_to_what_pays(drawer, monkeypatch):
     assert seen[-1]["reward"] > seen[0]["reward"]
     assert torch.equal(tuned.decoder.output.weight, drawer.decoder.output.weight.float())
     # seeded: the same run learns the same policy
-    again = finetune(drawer, FinetuneConfig(**base, kl_weight=0.0))
+    again = learn_ideas(drawer, FinetuneConfig(**base, kl_weight=0.0))
     assert np.array_equal(again.ideas.bias, tuned.ideas.bias)
     # a strong KL anchor keeps it near the fit prior
-    held = finetune(drawer, FinetuneConfig(**base, kl_weight=50.0))
+    held = learn_ideas(drawer, FinetuneConfig(**base, kl_weight=50.0))
+    with pytest.raises(FieldError, match="learn"):  # the drawer's trainer refuses ideas
+        finetune(drawer, FinetuneConfig(**base))
     assert (idea_probs(held.ideas, f)[:, k] < p[:, k]).all()
     assert idea_probs(held.ideas, f)[0, k] < 0.2
 

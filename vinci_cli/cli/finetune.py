@@ -102,7 +102,8 @@ def register(app: typer.Typer) -> None:
 
         from vinci_cli import folders
         from vinci_cli.model.store import load_model
-        from vinci_cli.rl.finetune import finetune as run
+        from vinci_cli.rl.finetune import finetune
+        from vinci_cli.rl.ideas import learn_ideas
 
         folders.check(output, folders.MODEL, option="--output")
         given = {"reward": reward, "steps": steps, "batch": batch,
@@ -131,6 +132,7 @@ def register(app: typer.Typer) -> None:
                     console.print(f"update {step}: held-out reward {st['eval']:+.4f}",
                                   markup=False)
 
+            run = learn_ideas if config.learn == "ideas" else finetune
             tuned = run(drawer, config, on_step)
         took = time.perf_counter() - t0
         tuned.metadata = {**tuned.metadata, "name": output.name,

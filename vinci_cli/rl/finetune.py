@@ -242,12 +242,11 @@ def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndar
 
 def finetune(model: SketchRNN, config: FinetuneConfig,
              on_step: Callable[[int, dict[str, float]], None] | None = None) -> SketchRNN:
-    """A copy of ``model`` fine-tuned by :data:`FinetuneConfig` (the model is not changed);
-    with ``learn = "ideas"``, :func:`vinci_cli.rl.ideas.learn_ideas`."""
-    if config.learn == "ideas":
-        from vinci_cli.rl.ideas import learn_ideas  # it builds on this module's helpers
-
-        return learn_ideas(model, config, on_step)
+    """A copy of ``model`` fine-tuned by :data:`FinetuneConfig` (the model is not changed).
+    ``learn = "ideas"`` is :func:`vinci_cli.rl.ideas.learn_ideas` (``vinci finetune`` picks)."""
+    if config.learn != "drawer":
+        raise FieldError("finetune", "learn", "finetune() trains the drawer; learn = ideas "
+                         "is rl.ideas.learn_ideas")
     policy = copy.deepcopy(model).float()
     prior = copy.deepcopy(model).float().eval().requires_grad_(False)
     policy.eval()  # no dropout: the sampled density is the one trained
