@@ -96,10 +96,10 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
         bonus, counts = scoped_rarity_bonus(names, _scopes(which, config), counts, n_classes,
                                             config.diversity_decay)
         r = np.asarray(scores) + config.diversity_weight * bonus
-        adv = np.array([r[b] - baseline.get(i, float(np.mean(r[np.array(which) == i])))
-                        for b, i in enumerate(which)])
-        for i in set(which):
-            mean_i = float(np.mean(r[np.array(which) == i]))
+        # each start's mean reward in this batch: the baseline of a start seen first now
+        means = {i: float(np.mean(r[np.array(which) == i])) for i in set(which)}
+        adv = np.array([r[b] - baseline.get(i, means[i]) for b, i in enumerate(which)])
+        for i, mean_i in means.items():
             baseline[i] = (BASELINE_DECAY * baseline[i] + (1 - BASELINE_DECAY) * mean_i
                            if i in baseline else mean_i)
         log_pi = torch.log_softmax(logits, -1)
