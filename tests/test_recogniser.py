@@ -412,10 +412,11 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
-                                 "--jitter-scribbles"])
+                                 "--jitter-scribbles", "--none-classes"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
+    assert config.none_classes
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -457,3 +458,55 @@ def test_a_checkpoint_from_before_a_new_field_still_resumes(tmp_path: Path) -> N
         rt.train(data, neg, tmp_path / "d", rt.TrainConfig(**{**config.__dict__,
                                                              "jitter_scribbles": True}),
                  resume=True)
+
+
+# ----------------------------------------------------------------------------- none classes
+
+
+def test_grouped_none_sums_the_probabilities_of_its_outputs() -> None:
+    rng = make_rng(5)
+    logits = rng.normal(0, 3, (50, 7))  # 3 classes + 4 outputs that are "none"
+    labels = rng.integers(0, 4, 50)
+    p = rmod.softmax_t(logits, 0.8, 3)
+    full = rmod.softmax_t(logits, 0.8)
+    assert p.shape == (50, 4) and np.allclose(p.sum(axis=1), 1.0)
+    assert np.allclose(p[:, :3], full[:, :3]) and np.allclose(p[:, 3], full[:, 3:].sum(axis=1))
+    want = -np.log(p[np.arange(50), labels]).mean()
+    assert rt.nll(logits, labels, 0.8, 3) == pytest.approx(want, rel=1e-12)
+    # one "none" output: the grouped and the plain NLL are the same thing
+    assert rt.nll(logits[:, :4], labels, 0.8, 3) == pytest.approx(rt.nll(logits[:, :4], labels,
+                                                                          0.8))
+    t = rt.fit_temperature(logits, labels, 3)
+    assert rt.nll(logits, labels, t, 3) <= rt.nll(logits, labels, 1.0, 3) + 1e-12
+
+
+def test_training_with_none_classes_saves_and_loads_its_outputs(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    assert neg.train_class is not None and len(neg.train_class) == len(neg.train)
+    assert sorted(set(neg.train_class.tolist())) == list(range(len(neg.split.train)))
+    config = rt.TrainConfig(**{**_toy_config().__dict__, "none_classes": True})
+    plan = rt._epoch_plan(data, neg, config, make_rng(0))
+    human = sorted({y for k, _i, y in plan if k == rt.HUMAN})
+    assert human == [len(CLASSES) + 1 + j for j in range(len(neg.split.train))]
+    assert {y for k, _i, y in plan if k in (rt.SCRIBBLE, rt.PARTIAL)} == {len(CLASSES)}
+    rec = rt.train(data, neg, tmp_path / "nc", config)
+    n_none = 1 + len(neg.split.train)
+    assert rec.none_outputs == n_none and rec.net.out.out_features == len(CLASSES) + n_none
+    loaded = Recogniser.load(tmp_path / "nc")
+    assert loaded.none_outputs == n_none
+    assert loaded.metadata["training"]["none_outputs"][1:] == list(neg.split.train)
+    sketches = data.valid.sketches
+    probs = loaded.probabilities(sketches)
+    assert probs.shape == (len(sketches), len(CLASSES) + 1)
+    assert np.allclose(probs.sum(axis=1), 1.0)
+    assert loaded.labels[-1] == NONE and len(loaded.classify(sketches, top=4)[0].top) == 4
+    # a config that claims more "none" outputs than the weights hold is refused
+    doc = json.loads((tmp_path / "nc" / "config.json").read_text())
+    doc["none_outputs"] = n_none + 1
+    (tmp_path / "nc" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFormatError, match=r"config\.json"):
+        Recogniser.load(tmp_path / "nc")
+    doc["none_outputs"] = "two"
+    (tmp_path / "nc" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFormatError, match="none_outputs"):
+        Recogniser.load(tmp_path / "nc")

@@ -54,6 +54,9 @@ def train(
     jitter_scribbles: Annotated[bool, typer.Option(
         "--jitter-scribbles", help="Make a quarter of the 'none' scribbles jittery random "
         "walks (an untrained agent's strokes).")] = False,
+    none_classes: Annotated[bool, typer.Option(
+        "--none-classes", help="Give each negative class its own output, summed into "
+        "'none' in use (so human strokes alone are no evidence of 'none').")] = False,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -99,7 +102,7 @@ def train(
     except InputError as exc:
         raise InputError(f"--style/--channels/--hidden: {exc}") from None
     given = {"epochs": epochs, "per_class": per_class,
-             "jitter_scribbles": jitter_scribbles or None}
+             "jitter_scribbles": jitter_scribbles or None, "none_classes": none_classes or None}
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
@@ -120,7 +123,8 @@ def train(
                        provenance=rt.provenance(data, negatives),
                        on_progress=_callback(progress, task))
     err_console.print(
-        f"recogniser of {len(rec.classes)} classes + none in {out} "
+        f"recogniser of {len(rec.classes)} classes + none ({rec.none_outputs} output"
+        f"{'s' if rec.none_outputs > 1 else ''}) in {out} "
         f"({time.perf_counter() - t0:.0f} s): temperature {rec.temperature:.3f}, "
         f"threshold {rec.threshold:.2f}", markup=False)
 

@@ -1,11 +1,14 @@
 """The raster recogniser: "what did this person draw?", with a "none of these" answer.
 
 A small CNN reads a 64×64 raster of the sketch (:mod:`vinci_cli.sketch.thumbnail`) and gives
-``len(classes) + 1`` logits: the classes, then ``"none"``. The logits are divided by one
-temperature ``T`` fitted on a validation split (Guo et al. 2017) before the softmax, so the
-probabilities are calibrated; a sketch is *recognised* when its most probable output is a
-class (not ``"none"``) and that probability is at least ``threshold``. Both numbers are
-chosen by the training (:mod:`vinci_cli.creativity.recogniser_train`, docs/recogniser.md).
+``len(classes) + none_outputs`` logits: the classes, then the outputs whose probabilities
+sum to ``"none"`` (one, or one for scribbles and partial drawings and one per negative class
+it was trained on, :class:`~vinci_cli.creativity.recogniser_train.TrainConfig`). The logits
+are divided by one temperature ``T`` fitted on a validation split (Guo et al. 2017) before
+the softmax, so the probabilities are calibrated; a sketch is *recognised* when its most
+probable output is a class (not ``"none"``) and that probability is at least ``threshold``.
+Both numbers are chosen by the training (:mod:`vinci_cli.creativity.recogniser_train`,
+docs/recogniser.md).
 
 On disk a recogniser is a folder: ``model.safetensors`` (the weights, float16) and
 ``config.json`` (format name and version, classes, network shape, temperature, threshold,
@@ -153,12 +156,18 @@ class Verdict:
                 "top": [[c, p] for c, p in self.top]}
 
 
-def softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float) -> NDArray:
-    """Row-wise softmax of ``logits / temperature`` (float64 numpy)."""
+def softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float,
+              n_classes: int | None = None) -> NDArray:
+    """Row-wise softmax of ``logits / temperature`` (float64 numpy); with ``n_classes``, the
+    probabilities of the outputs after the first ``n_classes`` are summed into one last
+    column ("none"), giving ``n_classes + 1`` columns."""
     z = np.asarray(logits, dtype=np.float64) / temperature
     z = z - z.max(axis=-1, keepdims=True)
     e = np.exp(z)
-    return e / e.sum(axis=-1, keepdims=True)
+    p = e / e.sum(axis=-1, keepdims=True)
+    if n_classes is None or p.shape[-1] == n_classes + 1:
+        return p
+    return np.concatenate([p[..., :n_classes], p[..., n_classes:].sum(-1, keepdims=True)], -1)
 
 
 class Recogniser:
@@ -172,13 +181,17 @@ class Recogniser:
         threshold: float = 0.5,
         metadata: dict[str, Any] | None = None,
         device: str | torch.device = "cpu",
+        none_outputs: int = 1,
     ) -> None:
         classes = tuple(str(c) for c in classes)
         if not classes or len(set(classes)) != len(classes) or NONE in classes:
             raise InputError(f"recogniser classes must be unique names other than {NONE!r}")
-        if net.out.out_features != len(classes) + 1:
+        if none_outputs < 1:
+            raise InputError(f"none_outputs must be at least 1, got {none_outputs}")
+        if net.out.out_features != len(classes) + none_outputs:
             raise InputError(f"the network has {net.out.out_features} outputs, not "
-                             f"{len(classes) + 1} ({len(classes)} classes + {NONE!r})")
+                             f"{len(classes) + none_outputs} ({len(classes)} classes + "
+                             f"{none_outputs} for {NONE!r})")
         if not (math.isfinite(temperature) and temperature > 0):
             raise InputError(f"temperature must be a positive number, got {temperature}")
         if not 0.0 <= threshold <= 1.0:
@@ -189,6 +202,7 @@ class Recogniser:
         self.labels = (*classes, NONE)
         self.temperature = float(temperature)
         self.threshold = float(threshold)
+        self.none_outputs = int(none_outputs)  # the last outputs, summed into "none"
         self.metadata = dict(metadata or {})
 
     @property
@@ -200,8 +214,9 @@ class Recogniser:
 
     @torch.no_grad()
     def logits(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
-        """``(n, len(classes) + 1)`` raw logits (before the temperature)."""
-        out = np.zeros((len(sketches), len(self.labels)), dtype=np.float32)
+        """``(n, len(classes) + none_outputs)`` raw logits (before the temperature)."""
+        out = np.zeros((len(sketches), len(self.classes) + self.none_outputs),
+                       dtype=np.float32)
         self.net.eval()
         for a in range(0, len(sketches), BATCH):
             x = torch.from_numpy(self.rasters(sketches[a:a + BATCH])[:, None]).to(self.device)
@@ -209,8 +224,9 @@ class Recogniser:
         return out
 
     def probabilities(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float64]:
-        """``(n, len(classes) + 1)`` calibrated probabilities (each row sums to 1)."""
-        return softmax_t(self.logits(sketches), self.temperature)
+        """``(n, len(classes) + 1)`` calibrated probabilities, the last "none" (each row sums
+        to 1)."""
+        return softmax_t(self.logits(sketches), self.temperature, len(self.classes))
 
     def verdicts(self, probs: NDArray[np.floating], top: int = 3) -> list[Verdict]:
         """Verdicts from calibrated probability rows."""
@@ -239,8 +255,8 @@ class Recogniser:
         net = asdict(self.config)
         net["channels"] = list(net["channels"])
         return {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-                "classes": list(self.classes), "none": NONE, "network": net,
-                "temperature": self.temperature, "threshold": self.threshold,
+                "classes": list(self.classes), "none": NONE, "none_outputs": self.none_outputs,
+                "network": net, "temperature": self.temperature, "threshold": self.threshold,
                 **self.metadata}
 
     def save(self, folder: str | Path, half: bool = True) -> Path:
@@ -282,10 +298,16 @@ class Recogniser:
             classes = [str(c) for c in doc["classes"]]
             net_cfg = NetConfig.from_json(doc.get("network", {}))
             temperature, threshold = float(doc["temperature"]), float(doc["threshold"])
-            net = RecogniserNet(net_cfg, len(classes) + 1)
+            # recognisers written before the field have one "none" output
+            none_outputs = doc.get("none_outputs", 1)
+            if not isinstance(none_outputs, int) or isinstance(none_outputs, bool) \
+                    or not 1 <= none_outputs <= 10_000:
+                raise ValueError(f"none_outputs must be an integer in 1..10000, got "
+                                 f"{none_outputs!r}")
+            net = RecogniserNet(net_cfg, len(classes) + none_outputs)
             rest = {k: v for k, v in doc.items() if k not in (
-                "format", "format_version", "classes", "none", "network", "temperature",
-                "threshold")}
+                "format", "format_version", "classes", "none", "none_outputs", "network",
+                "temperature", "threshold")}
         except (KeyError, TypeError, ValueError, InputError) as exc:
             raise ModelFormatError(f"{cfg_path}: {exc}") from None
         limits.check("npz_bytes", w_path.stat().st_size, str(w_path), ModelFormatError)
@@ -306,7 +328,7 @@ class Recogniser:
                 raise ModelFormatError(f"{w_path}: {k} holds NaN or infinite values")
         net.load_state_dict({k: v.to(expected[k].dtype) for k, v in state.items()})
         try:
-            return cls(net, classes, temperature, threshold, rest, device)
+            return cls(net, classes, temperature, threshold, rest, device, none_outputs)
         except InputError as exc:
             raise ModelFormatError(f"{cfg_path}: {exc}") from None
 

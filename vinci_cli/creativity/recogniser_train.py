@@ -7,7 +7,8 @@ Data (docs/recogniser.md):
   (random aspect, rotation, dropout of whole strokes, truncation to the first 65–100 %).
 * **"none"**: human Quick, Draw! drawings of the *training* negative classes (every one, each
   epoch, augmented), seeded random scribbles, and partial drawings (the first 10–35 % of the
-  rows of a teacher sample).
+  rows of a teacher sample). With ``none_classes`` each negative class is its own output
+  (and the scribbles and partials one more); their probabilities are summed into "none".
 
 The negative classes are the ``.ndjson`` files of ``--negatives`` that are not one of the
 model classes; a permutation seeded by ``split_seed`` holds ``held_out`` of them out of
@@ -119,6 +120,12 @@ class TrainConfig:
     none_weight: float = 1.0
     """Weight of the "none" class in the training loss (the classes weigh 1); below 1 makes
     "none" a less easy answer."""
+    none_classes: bool = False
+    """Give each training negative class its own output (one more for the scribbles and
+    partial drawings), summed into "none" in use. With one "none" output, every human
+    drawing the net sees is "none", so clean human strokes themselves become evidence of
+    "none"; telling 240 human classes apart instead makes it learn what tells drawings of
+    things apart. Off by default so the recognisers trained before it repeat."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
@@ -159,6 +166,8 @@ class Negatives:
     split: NegativeSplit
     train: list[NDArray[np.float32]]
     valid: list[NDArray[np.float32]]
+    train_class: NDArray[np.int64] | None = None
+    """Index into ``split.train`` of each training drawing's class."""
 
 
 @dataclass(frozen=True)
@@ -202,16 +211,33 @@ def negative_split(folder: str | Path, classes: Sequence[str], held_out: int = 6
 
 def read_classes(folder: str | Path, names: Sequence[str]) -> list[NDArray[np.float32]]:
     """Every drawing of the ``names`` ``.ndjson`` files of ``folder`` (in name order)."""
+    return read_labelled_classes(folder, names)[0]
+
+
+def read_labelled_classes(folder: str | Path, names: Sequence[str]
+                          ) -> tuple[list[NDArray[np.float32]], NDArray[np.int64]]:
+    """Every drawing of the ``names`` ``.ndjson`` files of ``folder`` (in name order) and the
+    index in ``names`` of each one's file."""
     out: list[NDArray[np.float32]] = []
-    for name in names:
-        out += [r.strokes for r in read_ndjson(Path(folder) / f"{name}.ndjson")]
-    return out
+    which: list[int] = []
+    for j, name in enumerate(names):
+        got = [r.strokes for r in read_ndjson(Path(folder) / f"{name}.ndjson")]
+        out += got
+        which += [j] * len(got)
+    return out, np.array(which, dtype=np.int64)
 
 
 def load_negatives(folder: str | Path, classes: Sequence[str], config: TrainConfig) -> Negatives:
     split = negative_split(folder, classes, config.held_out, config.valid_classes,
                            config.split_seed)
-    return Negatives(split, read_classes(folder, split.train), read_classes(folder, split.valid))
+    train, which = read_labelled_classes(folder, split.train)
+    return Negatives(split, train, read_classes(folder, split.valid), which)
+
+
+def none_outputs(config: TrainConfig, negatives: Negatives) -> int:
+    """How many outputs sum to "none": 1, or with ``none_classes`` one for the scribbles and
+    partials and one per training negative class."""
+    return 1 + len(negatives.split.train) if config.none_classes else 1
 
 
 # ----------------------------------------------------------------------------- augmentation
@@ -279,22 +305,31 @@ def scribble(rng: np.random.Generator, jitter: bool = False) -> Polylines:
 # ----------------------------------------------------------------------------- calibration
 
 
-def nll(logits: NDArray[np.floating], labels: NDArray[np.integer], temperature: float) -> float:
-    """Mean NLL of ``labels`` under ``softmax(logits / temperature)``."""
+def nll(logits: NDArray[np.floating], labels: NDArray[np.integer], temperature: float,
+        n_classes: int | None = None) -> float:
+    """Mean NLL of ``labels`` under ``softmax(logits / temperature)``; with ``n_classes``,
+    label ``n_classes`` is "none", the sum of the probabilities of every output after the
+    classes (log-sum-exp, so no probability underflows)."""
     z = np.asarray(logits, dtype=np.float64) / temperature
     z = z - z.max(axis=1, keepdims=True)
     logp = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+    if n_classes is not None and logp.shape[1] > n_classes + 1:
+        rest = logp[:, n_classes:]
+        top = rest.max(axis=1, keepdims=True)
+        none = top + np.log(np.exp(rest - top).sum(axis=1, keepdims=True))
+        logp = np.concatenate([logp[:, :n_classes], none], axis=1)
     return float(-logp[np.arange(len(labels)), labels].mean())
 
 
-def fit_temperature(logits: NDArray[np.floating], labels: NDArray[np.integer]) -> float:
+def fit_temperature(logits: NDArray[np.floating], labels: NDArray[np.integer],
+                    n_classes: int | None = None) -> float:
     """The temperature in ``[0.05, 20]`` minimising :func:`nll` (a log-spaced grid, then
     two finer grids around the best point; deterministic)."""
     lo, hi = math.log(0.05), math.log(20.0)
     best = 0.0
     for _ in range(3):
         grid = np.linspace(lo, hi, 81)
-        scores = [nll(logits, labels, math.exp(g)) for g in grid]
+        scores = [nll(logits, labels, math.exp(g), n_classes) for g in grid]
         best = float(grid[int(np.argmin(scores))])
         width = (hi - lo) / 80 * 2
         lo, hi = best - width, best + width
@@ -359,6 +394,7 @@ def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
 
 def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
                 rng: np.random.Generator) -> list[tuple[int, int, int]]:
+    """The epoch's items ``(kind, index, target output)`` in a random order."""
     n_cls = len(data.classes)
     labels = np.asarray(data.train.labels)
     plan: list[tuple[int, int, int]] = []
@@ -367,7 +403,12 @@ def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
         if len(idx):
             pick = rng.choice(idx, config.per_class, replace=len(idx) < config.per_class)
             plan += [(POSITIVE, int(i), c) for i in pick]
-    plan += [(HUMAN, i, n_cls) for i in range(len(neg.train))]
+    if config.none_classes:
+        if neg.train_class is None or len(neg.train_class) != len(neg.train):
+            raise DataFormatError("none_classes needs the class of every negative drawing")
+        plan += [(HUMAN, i, n_cls + 1 + int(j)) for i, j in enumerate(neg.train_class)]
+    else:
+        plan += [(HUMAN, i, n_cls) for i in range(len(neg.train))]
     plan += [(PARTIAL, int(i), n_cls)
              for i in rng.integers(len(labels), size=config.partials)]
     plan += [(SCRIBBLE, 0, n_cls)] * config.scribbles
@@ -383,9 +424,9 @@ def _logits(net: RecogniserNet, x: NDArray[np.float32], device: torch.device) ->
 
 
 def _metrics(logits: NDArray, y: NDArray, kinds: NDArray, n_cls: int) -> dict[str, float]:
-    pred = logits.argmax(axis=1)
+    pred = softmax_t(logits, 1.0, n_cls).argmax(axis=1)
     pos, neg = kinds == POSITIVE, kinds != POSITIVE
-    out = {"valid_nll": nll(logits, y, 1.0),
+    out = {"valid_nll": nll(logits, y, 1.0, n_cls),
            "valid_class_acc": float((pred[pos] == y[pos]).mean()) if pos.any() else 0.0,
            "valid_none_rate": float((pred[neg] == n_cls).mean()) if neg.any() else 0.0}
     human = kinds == HUMAN
@@ -417,7 +458,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
     if not len(data.train.sketches):
         raise DataFormatError("the labelled set's train split is empty")
     with folders.writing(out_dir, folders.RECOGNISER_RUN, resume=resume, option="-o") as out:
-        net = RecogniserNet(config.net, n_cls + 1)
+        n_none = none_outputs(config, negatives)
+        net = RecogniserNet(config.net, n_cls + n_none)
         init_weights(net, torch_generator(derive_seed(config.seed, _INIT)))
         net.to(dev)
         opt = torch.optim.Adam(net.parameters(), lr=config.lr)
@@ -443,8 +485,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         xv, yv, kv = _validation(data, negatives, config)
         items = _Items(data.train.sketches, negatives.train, config)
         bs = config.batch_size
-        weight = torch.ones(n_cls + 1, device=dev)
-        weight[n_cls] = config.none_weight
+        weight = torch.ones(n_cls + n_none, device=dev)
+        weight[n_cls:] = config.none_weight
         for epoch in range(start, config.epochs):
             t0 = time.perf_counter()
             rng = make_rng(derive_seed(config.seed, _EPOCH, epoch))
@@ -482,8 +524,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 on_progress(Progress(epoch + 1, config.epochs, batches, batches,
                                      stats["train_loss"], stats))
         logits = _logits(net, xv, dev)
-        temperature = fit_temperature(logits, yv)
-        probs = softmax_t(logits, temperature)
+        temperature = fit_temperature(logits, yv, n_cls)
+        probs = softmax_t(logits, temperature, n_cls)
         threshold = choose_threshold(probs, yv, kv == HUMAN, n_cls)
         meta = {
             "held_out_negatives": list(negatives.split.held_out),
@@ -499,13 +541,16 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 "teacher_train_samples": len(data.train.sketches),
                 "epochs_run": history[-1]["epoch"] if history else 0,
                 "wall_s": round(wall, 1),
-                "valid_nll_before_calibration": nll(logits, yv, 1.0),
-                "valid_nll_after_calibration": nll(logits, yv, temperature),
+                "valid_nll_before_calibration": nll(logits, yv, 1.0, n_cls),
+                "valid_nll_after_calibration": nll(logits, yv, temperature, n_cls),
+                "none_outputs": (["scribbles and partial drawings", *negatives.split.train]
+                                 if n_none > 1 else [NONE]),
                 "history": history,
                 "none_label": NONE,
             },
         }
-        rec = Recogniser(net.cpu(), data.classes, temperature, threshold, meta)
+        rec = Recogniser(net.cpu(), data.classes, temperature, threshold, meta,
+                         none_outputs=n_none)
         rec.save(out)
         return rec
 
