@@ -23,9 +23,9 @@ from vinci_cli.creativity.recogniser import (
     init_weights,
     load_recogniser,
 )
-from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
+from vinci_cli.errors import DataFormatError, InputError, ModelFormatError, ModelNotFoundError
 from vinci_cli.seeding import make_rng, torch_generator
-from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
+from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, save_labelled
 from vinci_cli.sketch.strokes import polylines_to_stroke3, quickdraw_style
 from vinci_cli.sketch.thumbnail import RasterSpec, rasterise
 
@@ -406,17 +406,18 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
         seen["config"] = config
         return _tiny()
 
-    monkeypatch.setattr(rt, "load_teachers", lambda _paths: data)
+    monkeypatch.setattr(rt, "load_teacher_sources", lambda _paths: (data, (24,)))
     monkeypatch.setattr(rt, "load_negatives", lambda *_a: neg)
     monkeypatch.setattr(rt, "train", fake_train)
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
-                                 "--jitter-scribbles", "--none-classes"])
+                                 "--jitter-scribbles", "--none-classes",
+                                 "--balance-sources"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
-    assert config.none_classes
+    assert config.none_classes and config.balance_sources
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -510,3 +511,21 @@ def test_training_with_none_classes_saves_and_loads_its_outputs(tmp_path: Path) 
     (tmp_path / "nc" / "config.json").write_text(json.dumps(doc))
     with pytest.raises(ModelFormatError, match="none_outputs"):
         Recogniser.load(tmp_path / "nc")
+
+
+def test_balanced_sources_draw_each_class_equally_from_each_file(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)  # 24 train samples, 8 a class
+    sources = (18, 6)  # two files: the first 18 samples and the last 6 (2 a class)
+    config = rt.TrainConfig(**{**_toy_config().__dict__, "balance_sources": True})
+    plan = rt._epoch_plan(data, neg, config, make_rng(0), sources)
+    pos = [i for k, i, _y in plan if k == rt.POSITIVE]
+    assert len(pos) == config.per_class * len(CLASSES)
+    late = sum(i >= 18 for i in pos)
+    assert late == 3 * len(CLASSES)  # half of each class's 6 from the 2-a-class file
+    plain = rt._epoch_plan(data, neg, _toy_config(), make_rng(0), sources)
+    assert sum(i >= 18 for k, i, _y in plain if k == rt.POSITIVE) < late
+    with pytest.raises(DataFormatError, match="sources"):
+        rt._epoch_plan(data, neg, config, make_rng(0), (10, 6))
+    merged, sizes = rt.load_teacher_sources([save_labelled(tmp_path / "a.npz", data),
+                                             save_labelled(tmp_path / "b.npz", data)])
+    assert sizes == (24, 24) and len(merged.train.sketches) == 48

@@ -54,6 +54,9 @@ def train(
     jitter_scribbles: Annotated[bool, typer.Option(
         "--jitter-scribbles", help="Make a quarter of the 'none' scribbles jittery random "
         "walks (an untrained agent's strokes).")] = False,
+    balance_sources: Annotated[bool, typer.Option(
+        "--balance-sources", help="Draw each class's samples of an epoch equally from each "
+        "--data file instead of uniformly from their union.")] = False,
     none_classes: Annotated[bool, typer.Option(
         "--none-classes", help="Give each negative class its own output, summed into "
         "'none' in use (so human strokes alone are no evidence of 'none').")] = False,
@@ -102,7 +105,8 @@ def train(
     except InputError as exc:
         raise InputError(f"--style/--channels/--hidden: {exc}") from None
     given = {"epochs": epochs, "per_class": per_class,
-             "jitter_scribbles": jitter_scribbles or None, "none_classes": none_classes or None}
+             "jitter_scribbles": jitter_scribbles or None, "none_classes": none_classes or None,
+             "balance_sources": balance_sources or None}
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
@@ -110,7 +114,7 @@ def train(
         raise InputError(f"--per-class: {exc}") from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
-    teachers = rt.load_teachers(data)
+    teachers, sources = rt.load_teacher_sources(data)
     neg = rt.load_negatives(negatives, teachers.classes, config)
     err_console.print(
         f"{len(teachers.train.sketches)} teacher samples of {len(teachers.classes)} classes; "
@@ -120,7 +124,7 @@ def train(
     with step_progress("train", "loss {task.fields[loss]}", tty_only=False) as progress:
         task = progress.add_task("train", total=None, loss="—")
         rec = rt.train(teachers, neg, out, config, resume=resume, device=dev,
-                       provenance=rt.provenance(data, negatives),
+                       provenance=rt.provenance(data, negatives), sources=sources,
                        on_progress=_callback(progress, task))
     err_console.print(
         f"recogniser of {len(rec.classes)} classes + none ({rec.none_outputs} output"

@@ -120,6 +120,11 @@ class TrainConfig:
     none_weight: float = 1.0
     """Weight of the "none" class in the training loss (the classes weigh 1); below 1 makes
     "none" a less easy answer."""
+    balance_sources: bool = False
+    """Draw each class's ``per_class`` samples of an epoch equally from each ``--data`` file
+    (e.g. each sampling temperature) instead of uniformly from their union, where the
+    largest file (the τ 1 samples) would give most of them; the cleaner low-τ drawings are
+    closer to what people draw."""
     none_classes: bool = False
     """Give each training negative class its own output (one more for the scribbles and
     partial drawings), summed into "none" in use. With one "none" output, every human
@@ -392,17 +397,40 @@ def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
     return x, np.array([y for *_, y in plan]), np.array([k for k, *_ in plan])
 
 
+def _draw(idx: NDArray[np.int64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    """``n`` of ``idx``, without replacement when there are enough."""
+    return rng.choice(idx, n, replace=len(idx) < n)
+
+
 def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
-                rng: np.random.Generator) -> list[tuple[int, int, int]]:
-    """The epoch's items ``(kind, index, target output)`` in a random order."""
+                rng: np.random.Generator,
+                sources: Sequence[int] | None = None) -> list[tuple[int, int, int]]:
+    """The epoch's items ``(kind, index, target output)`` in a random order; ``sources``
+    are the train-split sizes of the merged ``--data`` files, in order (for
+    ``balance_sources``)."""
     n_cls = len(data.classes)
     labels = np.asarray(data.train.labels)
+    if sources is not None and sum(sources) != len(labels):
+        raise DataFormatError(f"the sources' sizes {list(sources)} do not add up to the "
+                              f"{len(labels)} teacher samples")
+    balance = config.balance_sources and sources is not None and len(sources) > 1
+    source = (np.searchsorted(np.cumsum(sources), np.arange(len(labels)), side="right")
+              if balance else None)
     plan: list[tuple[int, int, int]] = []
     for c in range(n_cls):
         idx = np.flatnonzero(labels == c)
-        if len(idx):
-            pick = rng.choice(idx, config.per_class, replace=len(idx) < config.per_class)
-            plan += [(POSITIVE, int(i), c) for i in pick]
+        if not len(idx):
+            continue
+        if source is None:
+            pick = _draw(idx, config.per_class, rng)
+        else:
+            parts = [idx[source[idx] == k] for k in range(len(sources))]
+            parts = [q for q in parts if len(q)]
+            share = [config.per_class // len(parts) + (j < config.per_class % len(parts))
+                     for j in range(len(parts))]
+            pick = np.concatenate([_draw(q, n, rng) for q, n in zip(parts, share,
+                                                                     strict=True)])
+        plan += [(POSITIVE, int(i), c) for i in pick]
     if config.none_classes:
         if neg.train_class is None or len(neg.train_class) != len(neg.train):
             raise DataFormatError("none_classes needs the class of every negative drawing")
@@ -449,9 +477,12 @@ def _lr(config: TrainConfig, epoch: int) -> float:
 def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
           config: TrainConfig | None = None, *, resume: bool = False,
           device: str | torch.device = "cpu", provenance: dict[str, Any] | None = None,
-          on_progress: Callable[[Progress], None] | None = None) -> Recogniser:
+          on_progress: Callable[[Progress], None] | None = None,
+          sources: Sequence[int] | None = None) -> Recogniser:
     """Train a recogniser into ``out_dir`` (checkpoint each epoch; model + config at the end)
-    and return it. ``resume`` continues the checkpoint in ``out_dir`` exactly."""
+    and return it. ``resume`` continues the checkpoint in ``out_dir`` exactly. ``sources``:
+    the train-split sizes of the ``--data`` files merged into ``data``, in order (needed by
+    ``balance_sources``)."""
     config = config or TrainConfig()
     dev = torch.device(device)
     n_cls = len(data.classes)
@@ -493,7 +524,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
             gen = torch_generator(derive_seed(config.seed, _DROPOUT, epoch), dev)
             for g in opt.param_groups:
                 g["lr"] = _lr(config, epoch)
-            plan = _epoch_plan(data, negatives, config, rng)
+            plan = _epoch_plan(data, negatives, config, rng, sources)
             batches = math.ceil(len(plan) / bs)
             net.train()
             total = 0.0
@@ -576,6 +607,12 @@ def merge_labelled(sets: Sequence[LabelledSet], names: Sequence[str]) -> Labelle
 def load_teachers(data_paths: str | Path | Sequence[str | Path]) -> LabelledSet:
     """The labelled ``.npz`` files of teacher samples (one or several with the same
     classes), merged."""
+    return load_teacher_sources(data_paths)[0]
+
+
+def load_teacher_sources(data_paths: str | Path | Sequence[str | Path]
+                         ) -> tuple[LabelledSet, tuple[int, ...]]:
+    """:func:`load_teachers` and the train-split size of each file, in order."""
     paths = [Path(data_paths)] if isinstance(data_paths, str | Path) else [
         Path(p) for p in data_paths]
     if not paths:
@@ -583,7 +620,9 @@ def load_teachers(data_paths: str | Path | Sequence[str | Path]) -> LabelledSet:
     for p in paths:
         if not p.is_file():
             raise DataFormatError(f"--data {p}: no such file")
-    return merge_labelled([load_labelled(p) for p in paths], [str(p) for p in paths])
+    sets = [load_labelled(p) for p in paths]
+    return (merge_labelled(sets, [str(p) for p in paths]),
+            tuple(len(s.train.sketches) for s in sets))
 
 
 def provenance(data_paths: str | Path | Sequence[str | Path],
@@ -598,7 +637,7 @@ def train_from_files(data_paths: str | Path | Sequence[str | Path], negatives_di
     """:func:`train` on labelled ``.npz`` files of teacher samples and a Quick, Draw!
     folder."""
     config = config or TrainConfig()
-    data = load_teachers(data_paths)
+    data, sources = load_teacher_sources(data_paths)
     neg = load_negatives(negatives_dir, data.classes, config)
     return train(data, neg, out_dir, config, provenance=provenance(data_paths, negatives_dir),
-                 **kwargs)
+                 sources=sources, **kwargs)
