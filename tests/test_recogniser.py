@@ -413,11 +413,11 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
                                  "--jitter-scribbles", "--none-classes",
-                                 "--balance-sources"])
+                                 "--balance-sources", "--order-channel"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
-    assert config.none_classes and config.balance_sources
+    assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -529,3 +529,26 @@ def test_balanced_sources_draw_each_class_equally_from_each_file(tmp_path: Path)
     merged, sizes = rt.load_teacher_sources([save_labelled(tmp_path / "a.npz", data),
                                              save_labelled(tmp_path / "b.npz", data)])
     assert sizes == (24, 24) and len(merged.train.sketches) == 48
+
+
+def test_the_order_channel_inks_strokes_by_their_order(tmp_path: Path) -> None:
+    first = np.array([[4.0, 4.0], [60.0, 4.0]])  # a line along the top
+    second = np.array([[4.0, 60.0], [60.0, 60.0]])  # then one along the bottom
+    spec = RasterSpec(size=32, supersample=1)
+    plain = rasterise(polylines_to_stroke3([first, second]), spec)
+    order = rasterise(polylines_to_stroke3([first, second]), spec, by_order=True)
+    assert np.array_equal(plain > 0, order > 0)  # the same pixels
+    assert order[:8].max() == pytest.approx(1.0) and order[24:].max() == pytest.approx(
+        0.25, abs=0.01)
+    net_cfg = NetConfig(**{**TINY_NET.__dict__, "order_channel": True})
+    x = rmod.input_rasters([polylines_to_stroke3([first, second])], net_cfg)
+    assert x.shape == (1, 2, 32, 32) and np.allclose(x[0, 1], rasterise(
+        polylines_to_stroke3([first, second]), net_cfg.raster, by_order=True))
+    assert rmod.input_rasters([polylines_to_stroke3([first])], TINY_NET).shape == (1, 1, 32, 32)
+    data, neg = _toy_data(tmp_path)
+    config = rt.TrainConfig(**{**_toy_config().__dict__, "net": net_cfg})
+    rec = rt.train(data, neg, tmp_path / "o", config)
+    loaded = Recogniser.load(tmp_path / "o")
+    assert loaded.config.order_channel and loaded.net.features[0].in_channels == 2
+    assert np.allclose(loaded.probabilities(data.valid.sketches),
+                       rec.probabilities(data.valid.sketches), atol=0.05)  # float16

@@ -54,6 +54,9 @@ def train(
     jitter_scribbles: Annotated[bool, typer.Option(
         "--jitter-scribbles", help="Make a quarter of the 'none' scribbles jittery random "
         "walks (an untrained agent's strokes).")] = False,
+    order_channel: Annotated[bool, typer.Option(
+        "--order-channel", help="Give the network a second input channel with the strokes' "
+        "order (first stroke's ink 1, last's 0.25).")] = False,
     balance_sources: Annotated[bool, typer.Option(
         "--balance-sources", help="Draw each class's samples of an epoch equally from each "
         "--data file instead of uniformly from their union.")] = False,
@@ -91,7 +94,7 @@ def train(
     torch.set_num_threads(threads)
     from vinci_cli.creativity.recogniser import NetConfig
 
-    net_kw: dict[str, Any] = {"style": style}
+    net_kw: dict[str, Any] = {"style": style, "order_channel": order_channel}
     if channels is not None:
         try:
             net_kw["channels"] = tuple(int(c) for c in channels.split(","))

@@ -32,7 +32,8 @@ from torch import nn
 
 from vinci_cli import fileio, limits
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
-from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_many
+from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
+from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_polylines
 
 FORMAT_NAME = "vinci-recogniser"
 FORMAT_VERSION = 1
@@ -67,6 +68,11 @@ class NetConfig:
     """The input style (:class:`~vinci_cli.sketch.thumbnail.RasterSpec`): ``"quickdraw"``
     puts every sketch, in training and in use, in Quick, Draw!'s simplified style before
     rasterising; configs written before this field read as ``"none"``."""
+    order_channel: bool = False
+    """A second input channel with the strokes' order (the first stroke's ink 1, the
+    last's 0.25, :func:`~vinci_cli.sketch.thumbnail.rasterise_polylines`): people and the
+    teachers both draw the large shape first and details after; configs written before
+    this field read as one channel."""
 
     def __post_init__(self) -> None:
         if self.size < 16 or self.size % 16:
@@ -79,6 +85,10 @@ class NetConfig:
             raise InputError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.style not in STYLES:
             raise InputError(f"style must be one of {', '.join(STYLES)}, got {self.style!r}")
+
+    @property
+    def in_channels(self) -> int:
+        return 2 if self.order_channel else 1
 
     @property
     def raster(self) -> RasterSpec:
@@ -105,7 +115,8 @@ class RecogniserNet(nn.Module):
         c1, c2, c3, c4 = config.channels
         self.config = config
         self.features = nn.Sequential(
-            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.BatchNorm2d(c1), nn.ReLU(),
+            nn.Conv2d(config.in_channels, c1, 5, stride=2, padding=2), nn.BatchNorm2d(c1),
+            nn.ReLU(),
             nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.BatchNorm2d(c2), nn.ReLU(),
             nn.Conv2d(c2, c3, 3, padding=1), nn.BatchNorm2d(c3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(c3, c4, 3, padding=1), nn.BatchNorm2d(c4), nn.ReLU(), nn.MaxPool2d(2),
@@ -124,6 +135,23 @@ class RecogniserNet(nn.Module):
             keep = torch.rand(h.shape, generator=generator, device=h.device) >= p
             h = h * keep / (1 - p)
         return self.out(h)
+
+
+def input_raster(polylines: Sequence[ArrayLike], config: NetConfig) -> NDArray[np.float32]:
+    """The network's ``(in_channels, size, size)`` input for absolute polylines."""
+    ink = rasterise_polylines(polylines, config.raster)
+    if not config.order_channel:
+        return ink[None]
+    return np.stack([ink, rasterise_polylines(polylines, config.raster, by_order=True)])
+
+
+def input_rasters(sketches: Sequence[ArrayLike], config: NetConfig) -> NDArray[np.float32]:
+    """``(n, in_channels, size, size)`` inputs of stroke-3 sketches."""
+    out = np.zeros((len(sketches), config.in_channels, config.size, config.size), np.float32)
+    for i, s in enumerate(sketches):
+        s3 = as_stroke3(s)
+        out[i] = input_raster(stroke3_to_polylines(s3) if len(s3) else [], config)
+    return out
 
 
 def init_weights(net: nn.Module, generator: torch.Generator) -> None:
@@ -210,7 +238,8 @@ class Recogniser:
         return self.net.config
 
     def rasters(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
-        return rasterise_many(sketches, self.config.raster)
+        """``(n, in_channels, size, size)`` network inputs."""
+        return input_rasters(sketches, self.config)
 
     @torch.no_grad()
     def logits(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
@@ -219,7 +248,7 @@ class Recogniser:
                        dtype=np.float32)
         self.net.eval()
         for a in range(0, len(sketches), BATCH):
-            x = torch.from_numpy(self.rasters(sketches[a:a + BATCH])[:, None]).to(self.device)
+            x = torch.from_numpy(self.rasters(sketches[a:a + BATCH])).to(self.device)
             out[a:a + BATCH] = self.net(x).float().cpu().numpy()
         return out
 

@@ -48,6 +48,7 @@ from vinci_cli.creativity.recogniser import (
     Recogniser,
     RecogniserNet,
     init_weights,
+    input_raster,
     softmax_t,
 )
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
@@ -55,7 +56,6 @@ from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.formats import read_ndjson
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, load_labelled
 from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
-from vinci_cli.sketch.thumbnail import rasterise_polylines
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = "vinci-recogniser-checkpoint"
@@ -371,7 +371,7 @@ class _Items:
 
     def raster(self, kind: int, index: int, rng: np.random.Generator,
                train: bool) -> NDArray[np.float32]:
-        aug, spec = self.config.augment, self.config.net.raster
+        aug = self.config.augment
         if kind == SCRIBBLE:
             lines = scribble(rng, self.config.jitter_scribbles)
         elif kind == PARTIAL:
@@ -379,7 +379,7 @@ class _Items:
         else:
             s = self.teacher[index] if kind == POSITIVE else self.human[index]
             lines = augment(s, rng, aug) if train else stroke3_to_polylines(s)
-        return rasterise_polylines(lines, spec)
+        return input_raster(lines, self.config.net)
 
 
 def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
@@ -446,7 +446,7 @@ def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
 @torch.no_grad()
 def _logits(net: RecogniserNet, x: NDArray[np.float32], device: torch.device) -> NDArray:
     net.eval()
-    out = [net(torch.from_numpy(x[a:a + 512, None]).to(device)).float().cpu().numpy()
+    out = [net(torch.from_numpy(x[a:a + 512]).to(device)).float().cpu().numpy()
            for a in range(0, len(x), 512)]
     return np.concatenate(out)
 
@@ -533,7 +533,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 x = np.stack([items.raster(k, i, rng, True) for k, i, _ in part])
                 y = torch.tensor([c for *_, c in part], device=dev)
                 loss = torch.nn.functional.cross_entropy(
-                    net(torch.from_numpy(x[:, None]).to(dev), gen), y,
+                    net(torch.from_numpy(x).to(dev), gen), y,
                     weight=None if config.none_weight == 1.0 else weight)
                 if not torch.isfinite(loss):
                     raise TrainingError(f"epoch {epoch + 1}, batch {b + 1}: the loss is {loss}")

@@ -73,10 +73,17 @@ def fit_polylines(
     return [(r - centre) * scale + size / 2 for r in runs]
 
 
+ORDER_LAST = 0.25
+"""With ``by_order``, the ink of the last stroke (the first is 1)."""
+
+
 def rasterise_polylines(
-    polylines: Sequence[ArrayLike], spec: RasterSpec | None = None
+    polylines: Sequence[ArrayLike], spec: RasterSpec | None = None, by_order: bool = False
 ) -> FloatArray:
-    """The ``(size, size)`` float32 raster of absolute polylines (ink 1, background 0)."""
+    """The ``(size, size)`` float32 raster of absolute polylines (ink 1, background 0).
+
+    ``by_order``: stroke ``k`` of ``n`` is drawn with ink ``1 − (1 − ORDER_LAST)·k/(n − 1)``,
+    later strokes over earlier ones, so the raster says in what order the strokes came."""
     spec = spec or RasterSpec()
     k = spec.supersample
     big = spec.size * k
@@ -88,22 +95,26 @@ def rasterise_polylines(
         draw = ImageDraw.Draw(canvas)
         width = max(1, round(spec.line_width * k))
         r = width / 2
-        for line in lines:
+        last = max(1, len(lines) - 1)
+        for j, line in enumerate(lines):
+            ink = round(255 * (1 - (1 - ORDER_LAST) * j / last)) if by_order else 255
             pts = [(float(x), float(y)) for x, y in line]
             if len(pts) > 1:
-                draw.line(pts, fill=255, width=width, joint="curve")
+                draw.line(pts, fill=ink, width=width, joint="curve")
             for x, y in (pts[0], pts[-1]):  # round caps (and a dot for a single point)
-                draw.ellipse((x - r, y - r, x + r, y + r), fill=255)
+                draw.ellipse((x - r, y - r, x + r, y + r), fill=ink)
     img = np.asarray(canvas, dtype=np.float32) / 255.0
     if k > 1:
         img = img.reshape(spec.size, k, spec.size, k).mean(axis=(1, 3))
     return img.astype(np.float32)
 
 
-def rasterise(strokes: ArrayLike, spec: RasterSpec | None = None) -> FloatArray:
-    """The ``(size, size)`` float32 raster of one stroke-3 sketch (ink 1, background 0)."""
+def rasterise(strokes: ArrayLike, spec: RasterSpec | None = None,
+              by_order: bool = False) -> FloatArray:
+    """The ``(size, size)`` float32 raster of one stroke-3 sketch (ink 1, background 0;
+    ``by_order`` as in :func:`rasterise_polylines`)."""
     s3 = as_stroke3(strokes)
-    return rasterise_polylines(stroke3_to_polylines(s3) if len(s3) else [], spec)
+    return rasterise_polylines(stroke3_to_polylines(s3) if len(s3) else [], spec, by_order)
 
 
 def rasterise_many(
