@@ -103,10 +103,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iw-samples", type=int, default=16)
     ap.add_argument("--classes", nargs="*", default=None, help="only these (a quick look)")
+    ap.add_argument("--recogniser", type=Path, default=None,
+                    help="judge with this recogniser folder (default: the embedded one)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     drawer = load_model(args.drawer)
-    recogniser = load_recogniser()
+    recogniser = load_recogniser(args.recogniser)
     rows, overview, captions = [], [], []
     for k, cls in enumerate(drawer.config.classes):
         if args.classes and cls not in args.classes:
