@@ -526,6 +526,8 @@ def test_balanced_sources_draw_each_class_equally_from_each_file(tmp_path: Path)
     assert sum(i >= 18 for k, i, _y in plain if k == rt.POSITIVE) < late
     with pytest.raises(DataFormatError, match="sources"):
         rt._epoch_plan(data, neg, config, make_rng(0), (10, 6))
+    with pytest.raises(DataFormatError, match="sources"):
+        rt._epoch_plan(data, neg, config, make_rng(0))
     merged, sizes = rt.load_teacher_sources([save_labelled(tmp_path / "a.npz", data),
                                              save_labelled(tmp_path / "b.npz", data)])
     assert sizes == (24, 24) and len(merged.train.sketches) == 48

@@ -184,18 +184,27 @@ class Verdict:
                 "top": [[c, p] for c, p in self.top]}
 
 
-def softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float,
-              n_classes: int | None = None) -> NDArray:
-    """Row-wise softmax of ``logits / temperature`` (float64 numpy); with ``n_classes``, the
-    probabilities of the outputs after the first ``n_classes`` are summed into one last
-    column ("none"), giving ``n_classes + 1`` columns."""
+def log_softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float,
+                  n_classes: int | None = None) -> NDArray:
+    """Row-wise log-softmax of ``logits / temperature`` (float64 numpy); with
+    ``n_classes``, the outputs after the first ``n_classes`` are merged into one last column
+    ("none", the log of their summed probability, by log-sum-exp so nothing underflows),
+    giving ``n_classes + 1`` columns."""
     z = np.asarray(logits, dtype=np.float64) / temperature
     z = z - z.max(axis=-1, keepdims=True)
-    e = np.exp(z)
-    p = e / e.sum(axis=-1, keepdims=True)
-    if n_classes is None or p.shape[-1] == n_classes + 1:
-        return p
-    return np.concatenate([p[..., :n_classes], p[..., n_classes:].sum(-1, keepdims=True)], -1)
+    logp = z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
+    if n_classes is None or logp.shape[-1] <= n_classes + 1:
+        return logp
+    rest = logp[..., n_classes:]
+    top = rest.max(axis=-1, keepdims=True)
+    none = top + np.log(np.exp(rest - top).sum(axis=-1, keepdims=True))
+    return np.concatenate([logp[..., :n_classes], none], axis=-1)
+
+
+def softmax_t(logits: NDArray[np.floating] | torch.Tensor, temperature: float,
+              n_classes: int | None = None) -> NDArray:
+    """The probabilities of :func:`log_softmax_t` (each row sums to 1)."""
+    return np.exp(log_softmax_t(logits, temperature, n_classes))
 
 
 class Recogniser:

@@ -49,6 +49,7 @@ from vinci_cli.creativity.recogniser import (
     RecogniserNet,
     init_weights,
     input_raster,
+    log_softmax_t,
     softmax_t,
 )
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
@@ -315,14 +316,7 @@ def nll(logits: NDArray[np.floating], labels: NDArray[np.integer], temperature: 
     """Mean NLL of ``labels`` under ``softmax(logits / temperature)``; with ``n_classes``,
     label ``n_classes`` is "none", the sum of the probabilities of every output after the
     classes (log-sum-exp, so no probability underflows)."""
-    z = np.asarray(logits, dtype=np.float64) / temperature
-    z = z - z.max(axis=1, keepdims=True)
-    logp = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
-    if n_classes is not None and logp.shape[1] > n_classes + 1:
-        rest = logp[:, n_classes:]
-        top = rest.max(axis=1, keepdims=True)
-        none = top + np.log(np.exp(rest - top).sum(axis=1, keepdims=True))
-        logp = np.concatenate([logp[:, :n_classes], none], axis=1)
+    logp = log_softmax_t(logits, temperature, n_classes)
     return float(-logp[np.arange(len(labels)), labels].mean())
 
 
@@ -413,7 +407,10 @@ def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
     if sources is not None and sum(sources) != len(labels):
         raise DataFormatError(f"the sources' sizes {list(sources)} do not add up to the "
                               f"{len(labels)} teacher samples")
-    balance = config.balance_sources and sources is not None and len(sources) > 1
+    if config.balance_sources and sources is None:
+        raise DataFormatError("balance_sources needs the train-split size of each --data "
+                              "file (sources)")
+    balance = config.balance_sources and len(sources) > 1
     source = (np.searchsorted(np.cumsum(sources), np.arange(len(labels)), side="right")
               if balance else None)
     plan: list[tuple[int, int, int]] = []
