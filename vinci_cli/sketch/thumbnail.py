@@ -118,11 +118,12 @@ def rasterise(strokes: ArrayLike, spec: RasterSpec | None = None,
 
 
 def rasterise_many(
-    sketches: Sequence[ArrayLike], spec: RasterSpec | None = None
+    sketches: Sequence[ArrayLike], spec: RasterSpec | None = None, by_order: bool = False
 ) -> FloatArray:
-    """``(n, size, size)`` rasters of ``sketches``."""
+    """``(n, size, size)`` rasters of ``sketches`` (``by_order`` as in
+    :func:`rasterise_polylines`)."""
     spec = spec or RasterSpec()
     out = np.zeros((len(sketches), spec.size, spec.size), dtype=np.float32)
     for i, s in enumerate(sketches):
-        out[i] = rasterise(s, spec)
+        out[i] = rasterise(s, spec, by_order)
     return out
