@@ -237,3 +237,16 @@ def test_draw_a_class_to_a_plotter_file(runner, tmp_path) -> None:
     for line in lines:
         assert (line[:, 0] >= margin - 1e-6).all() and (line[:, 0] <= width - margin + 1e-6).all()
         assert (line[:, 1] >= margin - 1e-6).all() and (line[:, 1] <= height - margin + 1e-6).all()
+
+
+def test_a_teacher_that_never_ends_is_one_clear_error() -> None:
+    from vinci_cli.errors import InputError
+    from vinci_cli.model.distill import _draw
+
+    model = SketchRNN(SketchRNNConfig(dec_rnn_size=8, num_mixture=2, max_seq_len=6,
+                                      conditional=False), metadata={"name": "endless"})
+    with torch.no_grad():  # the pen never ends: p3's logit far below the others
+        model.decoder.output.bias[2] = -1e4
+    with pytest.raises(InputError, match=r"endless: too few finished samples at "
+                                         r"--temperature 0.25 \(0 of \d+ drawn"):
+        _draw(model, 4, 0.25, seed=0, batch=8)

@@ -64,7 +64,10 @@ def _draw(model, n: int, temperature: float, seed: int, batch: int) -> list[np.n
         out += [s for s in got if 1 < len(s) < limit]
         round_ += 1
         if round_ > 50 + 4 * n // batch:
-            raise InputError(f"teacher {model.metadata.get('name')}: too few finished samples")
+            raise InputError(
+                f"teacher {model.metadata.get('name')}: too few finished samples at "
+                f"--temperature {temperature:g} ({len(out)} of {round_ * batch} drawn ended "
+                f"within its {limit} rows, {n} needed); a higher --temperature ends more")
     return out[:n]
 
 
