@@ -32,7 +32,8 @@ from torch import nn
 
 from vinci_cli import fileio, limits
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
-from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_many, rasterise_polylines
+from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
+from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_channels
 
 FORMAT_NAME = "vinci-recogniser"
 FORMAT_VERSION = 1
@@ -138,18 +139,17 @@ class RecogniserNet(nn.Module):
 
 def input_raster(polylines: Sequence[ArrayLike], config: NetConfig) -> NDArray[np.float32]:
     """The network's ``(in_channels, size, size)`` input for absolute polylines."""
-    ink = rasterise_polylines(polylines, config.raster)
-    if not config.order_channel:
-        return ink[None]
-    return np.stack([ink, rasterise_polylines(polylines, config.raster, by_order=True)])
+    return rasterise_channels(polylines, config.raster,
+                              (False, True) if config.order_channel else (False,))
 
 
 def input_rasters(sketches: Sequence[ArrayLike], config: NetConfig) -> NDArray[np.float32]:
     """``(n, in_channels, size, size)`` inputs of stroke-3 sketches."""
-    ink = rasterise_many(sketches, config.raster)
-    if not config.order_channel:
-        return ink[:, None]
-    return np.stack([ink, rasterise_many(sketches, config.raster, by_order=True)], axis=1)
+    out = np.zeros((len(sketches), config.in_channels, config.size, config.size), np.float32)
+    for i, s in enumerate(sketches):
+        s3 = as_stroke3(s)
+        out[i] = input_raster(stroke3_to_polylines(s3) if len(s3) else [], config)
+    return out
 
 
 def init_weights(net: nn.Module, generator: torch.Generator) -> None:

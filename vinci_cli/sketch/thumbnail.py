@@ -84,28 +84,38 @@ def rasterise_polylines(
 
     ``by_order``: stroke ``k`` of ``n`` is drawn with ink ``1 − (1 − ORDER_LAST)·k/(n − 1)``,
     later strokes over earlier ones, so the raster says in what order the strokes came."""
+    return rasterise_channels(polylines, spec, (by_order,))[0]
+
+
+def rasterise_channels(
+    polylines: Sequence[ArrayLike], spec: RasterSpec | None = None,
+    by_order: Sequence[bool] = (False,),
+) -> FloatArray:
+    """``(len(by_order), size, size)`` rasters of the same polylines, fitted once: channel
+    ``i`` inked by stroke order when ``by_order[i]`` (:func:`rasterise_polylines`)."""
     spec = spec or RasterSpec()
     k = spec.supersample
     big = spec.size * k
-    canvas = Image.new("L", (big, big), 0)
+    canvases = [Image.new("L", (big, big), 0) for _ in by_order]
     if spec.style == "quickdraw":
         polylines = quickdraw_lines(polylines)
     lines = fit_polylines(polylines, big, spec.margin * k)
     if lines:
-        draw = ImageDraw.Draw(canvas)
         width = max(1, round(spec.line_width * k))
         r = width / 2
         last = max(1, len(lines) - 1)
-        for j, line in enumerate(lines):
-            ink = round(255 * (1 - (1 - ORDER_LAST) * j / last)) if by_order else 255
-            pts = [(float(x), float(y)) for x, y in line]
-            if len(pts) > 1:
-                draw.line(pts, fill=ink, width=width, joint="curve")
-            for x, y in (pts[0], pts[-1]):  # round caps (and a dot for a single point)
-                draw.ellipse((x - r, y - r, x + r, y + r), fill=ink)
-    img = np.asarray(canvas, dtype=np.float32) / 255.0
+        for canvas, order in zip(canvases, by_order, strict=True):
+            draw = ImageDraw.Draw(canvas)
+            for j, line in enumerate(lines):
+                ink = round(255 * (1 - (1 - ORDER_LAST) * j / last)) if order else 255
+                pts = [(float(x), float(y)) for x, y in line]
+                if len(pts) > 1:
+                    draw.line(pts, fill=ink, width=width, joint="curve")
+                for x, y in (pts[0], pts[-1]):  # round caps (and a dot for a single point)
+                    draw.ellipse((x - r, y - r, x + r, y + r), fill=ink)
+    img = np.stack([np.asarray(c, dtype=np.float32) for c in canvases]) / 255.0
     if k > 1:
-        img = img.reshape(spec.size, k, spec.size, k).mean(axis=(1, 3))
+        img = img.reshape(len(canvases), spec.size, k, spec.size, k).mean(axis=(2, 4))
     return img.astype(np.float32)
 
 
@@ -118,12 +128,11 @@ def rasterise(strokes: ArrayLike, spec: RasterSpec | None = None,
 
 
 def rasterise_many(
-    sketches: Sequence[ArrayLike], spec: RasterSpec | None = None, by_order: bool = False
+    sketches: Sequence[ArrayLike], spec: RasterSpec | None = None
 ) -> FloatArray:
-    """``(n, size, size)`` rasters of ``sketches`` (``by_order`` as in
-    :func:`rasterise_polylines`)."""
+    """``(n, size, size)`` rasters of ``sketches``."""
     spec = spec or RasterSpec()
     out = np.zeros((len(sketches), spec.size, spec.size), dtype=np.float32)
     for i, s in enumerate(sketches):
-        out[i] = rasterise(s, spec, by_order)
+        out[i] = rasterise(s, spec)
     return out
