@@ -26,7 +26,7 @@ from vinci_cli.creativity.recogniser import (
 from vinci_cli.errors import DataFormatError, InputError, ModelFormatError, ModelNotFoundError
 from vinci_cli.seeding import make_rng, torch_generator
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, save_labelled
-from vinci_cli.sketch.strokes import polylines_to_stroke3, quickdraw_style
+from vinci_cli.sketch.strokes import polylines_to_stroke3, quickdraw_style, smooth_polyline
 from vinci_cli.sketch.thumbnail import RasterSpec, rasterise
 
 TINY_NET = NetConfig(size=32, channels=(4, 4, 8, 8), hidden=8)
@@ -363,7 +363,8 @@ def test_quickdraw_names() -> None:
 
 
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
-                                  "per-class", "channels", "channels-count", "hidden"])
+                                  "per-class", "channels", "channels-count", "hidden",
+                                  "smooth"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -371,12 +372,14 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
     extra = {"threads0": ["--threads", "0"], "epochs0": ["--epochs", "0"], "no-data": [],
              "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"],
              "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
-             "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"]}[case]
+             "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
+             "smooth": ["--smooth", "1.5"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
-            "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden"}[case]
+            "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
+            "smooth": "--smooth"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -413,9 +416,10 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
                                  "--jitter-scribbles", "--none-classes",
-                                 "--balance-sources", "--order-channel"])
+                                 "--balance-sources", "--order-channel", "--smooth", "0.5"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
+    assert config.augment == rt.Augment(smooth=0.5)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
@@ -450,7 +454,8 @@ def test_a_checkpoint_from_before_a_new_field_still_resumes(tmp_path: Path) -> N
         rt.train(data, neg, tmp_path / "c", config, on_progress=stop_after_first_epoch)
     path = tmp_path / "c" / rt.CHECKPOINT
     ck = torch.load(path, weights_only=True)
-    del ck["config"]["jitter_scribbles"]  # as written before the field existed
+    del ck["config"]["jitter_scribbles"]  # as written before the fields existed
+    del ck["config"]["augment"]["smooth"]
     torch.save(ck, path)
     rt.train(data, neg, tmp_path / "c", config, resume=True)
     with pytest.raises(_Stop):
@@ -459,6 +464,26 @@ def test_a_checkpoint_from_before_a_new_field_still_resumes(tmp_path: Path) -> N
         rt.train(data, neg, tmp_path / "d", rt.TrainConfig(**{**config.__dict__,
                                                              "jitter_scribbles": True}),
                  resume=True)
+
+
+def test_smoothing_augmentation_smooths_every_stroke_and_is_checked() -> None:
+    s3 = polylines_to_stroke3([np.array([[0, 0], [10, 8], [20, -6], [30, 9], [40, 0]]),
+                               np.array([[0, 30], [15, 42], [30, 28]])])
+    still = {"flip": 0.0, "rotation": 0.0, "aspect": 0.0, "stroke_drop": 0.0, "truncate": 0.0}
+    plain = rt.augment(s3, make_rng(0), rt.Augment(**still))
+    smooth = rt.augment(s3, make_rng(0), rt.Augment(**still, smooth=1.0))
+    assert len(smooth) == len(plain) == 2
+    for a, b in zip(plain, smooth, strict=True):
+        np.testing.assert_allclose(b, smooth_polyline(a), atol=1e-5)
+        np.testing.assert_allclose(b[[0, -1]], a[[0, -1]], atol=1e-5)
+        assert np.abs(np.diff(b[:, 1])).sum() < np.abs(np.diff(a[:, 1])).sum()
+    # off, it draws nothing: the same stream as a configuration without the field
+    for seed in range(5):
+        a = rt.augment(s3, make_rng(seed), rt.Augment())
+        b = rt.augment(s3, make_rng(seed), rt.Augment(smooth=0.0))
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    with pytest.raises(InputError, match="smooth"):
+        rt.Augment(smooth=1.5)
 
 
 # ----------------------------------------------------------------------------- none classes

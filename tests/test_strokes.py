@@ -198,6 +198,19 @@ def test_rdp_keeps_end_points_and_error_within_epsilon(pts: np.ndarray, eps: flo
         assert _dist_to_polyline(p, out) <= eps + 1e-6
 
 
+def test_smooth_polyline_keeps_ends_and_lines_and_damps_zigzags() -> None:
+    zig = np.array([[0, 0], [1, 1], [2, -1], [3, 1], [4, 0]], dtype=np.float64)
+    once = S.smooth_polyline(zig)
+    np.testing.assert_allclose(once[[0, -1]], zig[[0, -1]])
+    np.testing.assert_allclose(once[1:-1, 1], [0.25, 0.0, 0.25])  # (1, 2, 1) / 4
+    np.testing.assert_allclose(S.smooth_polyline(zig, 0), zig)
+    line = np.stack([np.linspace(0, 9, 10), 2 * np.linspace(0, 9, 10) + 1], axis=1)
+    np.testing.assert_allclose(S.smooth_polyline(line, 3), line, atol=1e-5)
+    assert S.smooth_polyline(zig[:2], 4).shape == (2, 2)
+    with pytest.raises(ValueError, match="passes"):
+        S.smooth_polyline(zig, -1)
+
+
 def test_rdp_keeps_an_overshoot() -> None:
     # Out along the line and back: the turning point is 5 px from the result without it.
     np.testing.assert_array_equal(S.rdp([(0, 0), (10, 0), (5, 0)], 1.0),

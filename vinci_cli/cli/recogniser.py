@@ -63,6 +63,9 @@ def train(
     none_classes: Annotated[bool, typer.Option(
         "--none-classes", help="Give each negative class its own output, summed into "
         "'none' in use (so human strokes alone are no evidence of 'none').")] = False,
+    smooth: Annotated[float | None, typer.Option(
+        help="Probability of smoothing a training drawing's strokes once (teacher strokes "
+        "are jaggier than people's). [default: 0]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -107,9 +110,14 @@ def train(
         net = NetConfig(**net_kw)
     except InputError as exc:
         raise InputError(f"--style/--channels/--hidden: {exc}") from None
-    given = {"epochs": epochs, "per_class": per_class,
-             "jitter_scribbles": jitter_scribbles or None, "none_classes": none_classes or None,
-             "balance_sources": balance_sources or None}
+    given: dict[str, Any] = {
+        "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
+        "none_classes": none_classes or None, "balance_sources": balance_sources or None}
+    if smooth is not None:
+        try:
+            given["augment"] = rt.Augment(smooth=smooth)
+        except InputError as exc:
+            raise InputError(f"--smooth: {exc}") from None
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})

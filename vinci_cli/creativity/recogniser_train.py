@@ -56,7 +56,7 @@ from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.formats import read_ndjson
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, load_labelled
-from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
+from vinci_cli.sketch.strokes import as_stroke3, smooth_polyline, stroke3_to_polylines
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = "vinci-recogniser-checkpoint"
@@ -86,6 +86,17 @@ class Augment:
     """A truncated drawing keeps a uniform share of its rows in ``[truncate_min, 1]``."""
     partial: tuple[float, float] = (0.10, 0.35)
     """A "none" partial drawing is this share of the rows of a teacher sample."""
+    smooth: float = 0.0
+    """Probability of smoothing every stroke once (:func:`smooth_polyline`). The teachers'
+    strokes are jaggier than people's: a mean turn of 0.91 rad a vertex at τ 1 (0.73 at
+    τ 0.4) against 0.68 in people's drawings of other classes; one pass gives 0.61. Off by
+    default so the recognisers trained before it repeat."""
+
+    def __post_init__(self) -> None:
+        for name in ("flip", "stroke_drop", "truncate", "smooth"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"{name} must be a probability in [0, 1], got "
+                                 f"{getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -271,6 +282,8 @@ def augment(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment
         if not keep.any():
             keep[int(rng.integers(len(lines)))] = True
         lines = [p for p, k in zip(lines, keep, strict=True) if k]
+    if aug.smooth > 0 and rng.random() < aug.smooth:  # no draw when off: old runs repeat
+        lines = [smooth_polyline(p) for p in lines]
     return transform(lines, rng.uniform(-aug.rotation, aug.rotation),
                      rng.uniform(-aug.aspect, aug.aspect), bool(rng.random() < aug.flip))
 
@@ -471,6 +484,16 @@ def _lr(config: TrainConfig, epoch: int) -> float:
     return config.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
 
 
+def _with_defaults(saved: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """``saved`` with the fields added since it was written (at any depth) as their
+    defaults."""
+    out = {k: v for k, v in defaults.items() if k not in saved}
+    for k, v in saved.items():
+        d = defaults.get(k)
+        out[k] = _with_defaults(v, d) if isinstance(v, dict) and isinstance(d, dict) else v
+    return out
+
+
 def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
           config: TrainConfig | None = None, *, resume: bool = False,
           device: str | torch.device = "cpu", provenance: dict[str, Any] | None = None,
@@ -502,8 +525,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 raise InputError(f"{ck_path}: not a readable checkpoint ({exc})") from None
             saved = dict(ck.get("config") or {})
             # fields added since a checkpoint was written read as their defaults
-            saved = {**{k: v for k, v in TrainConfig().to_json().items() if k not in saved},
-                     **saved}
+            saved = _with_defaults(saved, TrainConfig().to_json())
             if ck.get("format") != CHECKPOINT_FORMAT or saved != config.to_json():
                 raise InputError(f"{ck_path}: was written by a different training "
                                  "configuration; resume with the same options")

@@ -241,6 +241,17 @@ def rdp(points: ArrayLike, epsilon: float) -> FloatArray:
     return pts[np.array(keep)].astype(np.float32)
 
 
+def smooth_polyline(points: ArrayLike, passes: int = 1) -> FloatArray:
+    """One absolute polyline ``(k, 2)`` filtered ``passes`` times by the binomial kernel
+    ``(1, 2, 1) / 4`` over its interior points; the end points stay where they are (pure)."""
+    if passes < 0:
+        raise ValueError(f"passes must be >= 0, got {passes}")
+    pts = np.array(points, dtype=np.float64).reshape(-1, 2)
+    for _ in range(passes if len(pts) >= 3 else 0):
+        pts[1:-1] = 0.25 * pts[:-2] + 0.5 * pts[1:-1] + 0.25 * pts[2:]
+    return pts.astype(np.float32)
+
+
 def simplify(strokes: ArrayLike, epsilon: float) -> FloatArray:
     """RDP-simplify every pen-down run of a stroke-3 sketch (the Quick, Draw! preprocessing)."""
     lines = stroke3_to_polylines(strokes)
