@@ -465,6 +465,94 @@ def test_cli_trains_on_shapes_and_resumes(runner, tmp_path) -> None:
     assert "step 5/5" in more.stdout
 
 
+# --------------------------------------------------------------------------- --init, several --data
+
+
+def _labelled_files(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """Two labelled doodle sets of classes (sun, house) and one of (sun, star)."""
+    from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, save_labelled
+
+    def one(name: str, seed: int, classes: tuple[str, str]) -> Path:
+        d = make_doodles(30, np.random.default_rng(seed), classes=list(classes))
+        sk = [np.asarray(s, np.float32) for s in d.sketches]
+        lab = np.unique(d.labels, return_inverse=True)[1].astype(np.int64)  # 0 and 1
+        split = lambda a, b: LabelledSplit(sk[a:b], lab[a:b])  # noqa: E731
+        return save_labelled(tmp_path / name, LabelledSet(classes, split(0, 24), split(24, 30),
+                                                          split(30, 30)))
+
+    return (one("a.npz", 0, ("sun", "house")), one("b.npz", 1, ("sun", "house")),
+            one("c.npz", 2, ("sun", "star")))
+
+
+def test_several_labelled_sets_are_merged(tmp_path) -> None:
+    a, b, c = _labelled_files(tmp_path)
+    both = PD.load_data([a, b])
+    one = PD.load_data(a)
+    assert len(both.train) == 48 and both.classes == one.classes == ("sun", "house")
+    assert all(np.array_equal(x, y) for x, y in zip(both.train[:24], one.train, strict=True))
+    assert np.array_equal(both.labels[0][:24], one.labels[0])
+    with pytest.raises(DataFormatError, match=r"c\.npz"):
+        PD.load_data([a, c])
+    with pytest.raises(InputError, match="labelled"):
+        PD.load_data([a, "shapes"])
+    with pytest.raises(InputError, match="no such file"):
+        PD.load_data([a, tmp_path / "gone.npz"])
+
+
+def test_init_trains_a_model_further_in_its_own_units(tmp_path) -> None:
+    a, b, c = _labelled_files(tmp_path)
+    base = P.pretrain(tmp_path / "base", str(a), _cfg(steps=3), TINY)
+    start = SketchRNN.load(tmp_path / "base")
+    assert base.step == 3
+    run = P.Pretrainer(tmp_path / "more", [str(a), str(b)], _cfg(steps=4), SketchRNNConfig(),
+                       torch.device("cpu"), init=start, init_source=str(tmp_path / "base"))
+    # the init's weights and units, not a fresh model of the (default) config given
+    assert run.model_config.scale_factor == start.config.scale_factor
+    assert run.model_config.dec_rnn_size == TINY.dec_rnn_size
+    assert all(torch.equal(v, start.state_dict()[k]) for k, v in run.model.state_dict().items())
+    run.run()
+    assert not all(torch.equal(v, start.state_dict()[k])
+                   for k, v in SketchRNN.load(tmp_path / "more").state_dict().items())
+    # resuming it continues exactly as one uninterrupted run
+    P.Pretrainer(tmp_path / "straight", [str(a), str(b)], _cfg(steps=6), SketchRNNConfig(),
+                 torch.device("cpu"), init=start, init_source="x").run()
+    again = P.resume_pretrain(tmp_path / "more", steps=6)
+    assert again.step == 6
+    ws, wm = _weights(tmp_path / "straight"), _weights(tmp_path / "more")
+    assert all(torch.equal(ws[k], wm[k]) for k in ws)
+    assert SketchRNN.load(tmp_path / "more").config.scale_factor == start.config.scale_factor
+    with pytest.raises(InputError, match="not those of --init"):
+        P.Pretrainer(tmp_path / "bad", str(c), _cfg(), SketchRNNConfig(), torch.device("cpu"),
+                     init=start, init_source="base")
+
+
+def test_cli_init_and_repeated_data(runner, tmp_path) -> None:
+    a, b, _ = _labelled_files(tmp_path)
+    P.pretrain(tmp_path / "base", str(a), _cfg(steps=2), TINY)
+    result = runner.invoke(app, ["pretrain", "--data", str(a), "--data", str(b), "--init",
+                                 str(tmp_path / "base"), "--batch-size", "10", "--steps", "2",
+                                 "-o", str(tmp_path / "more")])
+    assert result.exit_code == 0, result.stderr
+    settings = (tmp_path / "more" / P.SETTINGS_FILE).read_text()
+    assert str(b) in settings and '"init"' in settings
+    meta = SketchRNN.load(tmp_path / "more")
+    assert meta.config.dec_rnn_size == TINY.dec_rnn_size
+    line = _one_line_error(runner.invoke(app, [
+        "pretrain", "--data", str(a), "--init", str(tmp_path / "base"), "--dec-rnn-size", "32",
+        "-o", str(tmp_path / "x")]))
+    assert "--init" in line and "--dec-rnn-size" in line
+    line = _one_line_error(runner.invoke(app, [
+        "pretrain", "--data", str(a), "--init", str(tmp_path / "nothing"), "-o",
+        str(tmp_path / "y")]))
+    assert "nothing" in line
+    more = runner.invoke(app, ["pretrain", "--resume", str(tmp_path / "more"), "--steps", "3"])
+    assert more.exit_code == 0, more.stderr
+    assert "step 3/3" in more.stdout
+    line = _one_line_error(runner.invoke(app, ["pretrain", "--resume", str(tmp_path / "more"),
+                                               "--init", "default"]))
+    assert "--init" in line
+
+
 # --------------------------------------------------------------------------- the asset
 
 

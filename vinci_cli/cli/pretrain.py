@@ -45,6 +45,11 @@ _TRAIN_FIELDS = (
 _SWITCHES = {"unconditional": ("conditional", False), "layer_norm": ("layer_norm", True)}
 
 
+def _flag(field: str) -> str:
+    """The option that sets ``field`` (``dec_rnn_size`` → ``--dec-rnn-size``)."""
+    return "--" + ("unconditional" if field == "conditional" else field).replace("_", "-")
+
+
 class _PretrainCommand(TyperCommand):
     """Shows each dataclass-owned default in the help, read from the dataclass itself."""
 
@@ -225,11 +230,21 @@ def register(app: typer.Typer) -> None:
             ),
         ] = None,
         data: Annotated[
-            str | None,
+            list[str] | None,
             typer.Option(
                 "--data",
                 help="Training data: FILE.npz (a sketch-rnn set, or a labelled set from "
-                "`vinci pretrain-data`: a class-conditional model), FILE.ndjson, or 'shapes'.",
+                "`vinci pretrain-data`: a class-conditional model), FILE.ndjson, or 'shapes'; "
+                "repeat to merge labelled sets of the same classes.",
+            ),
+        ] = None,
+        init: Annotated[
+            str | None,
+            typer.Option(
+                "--init",
+                metavar="MODEL",
+                help="Train this model further (a model folder or name, e.g. 'default'): its "
+                "shape, classes and scale factor, fresh optimiser; no shape options.",
             ),
         ] = None,
         epochs: Annotated[
@@ -314,6 +329,7 @@ def register(app: typer.Typer) -> None:
         from vinci_cli.model.pretrain_data import SHAPES
         from vinci_cli.model.sketch_rnn import SketchRNNConfig
 
+        data = list(data) if data else None  # typer gives an empty list for none
         values = dict(locals())
         model_over = {k: values[k] for k in _MODEL_FIELDS if values[k] is not None}
         train_over = {k: values[k] for k in _TRAIN_FIELDS if values[k] is not None}
@@ -327,12 +343,10 @@ def register(app: typer.Typer) -> None:
         dev = resolve_device(device.value)
 
         if resume is not None:
-            given = {"run_dir": run_dir, "data": data, **model_over, **train_over}
-            fixed = [
-                "--" + ("unconditional" if k == "conditional" else k).replace("_", "-")
-                for k, v in given.items()
-                if v is not None and k not in ("epochs", "steps")
-            ]
+            given = {"run_dir": run_dir, "data": data, "init": init, **model_over,
+                     **train_over}
+            fixed = [_flag(k) for k, v in given.items()
+                     if v is not None and k not in ("epochs", "steps")]
             if fixed:
                 raise InputError(
                     f"--resume continues the settings saved in {resume}; drop {', '.join(fixed)}"
@@ -340,22 +354,33 @@ def register(app: typer.Typer) -> None:
             folders.check(resume, folders.PRETRAIN_RUN, resume=True, option="--resume")
             saved_data, saved_cfg, _ = engine.load_settings(resume)
             engine.read_checkpoint(resume)  # a damaged or old checkpoint fails before the data
-            with _preparing(saved_data, saved_cfg.doodles_train, SHAPES):
+            with _preparing(engine.data_label(saved_data), saved_cfg.doodles_train, SHAPES):
                 run = engine.Pretrainer.resume(resume, dev, epochs=epochs, steps=steps)
             target = resume
         else:
             if run_dir is None:
                 raise InputError("--run-dir is required for a new run (or --resume DIR)")
-            if data is None:
+            if not data:
                 raise InputError("--data is required (FILE.npz, FILE.ndjson or 'shapes')")
+            start = None
+            if init is not None:
+                shaped = [_flag(k) for k in model_over]
+                if shaped:
+                    raise InputError(f"--init {init} brings its own shape; drop "
+                                     f"{', '.join(shaped)}")
+                from vinci_cli.model.store import load_model
+
+                start = load_model(init)
             folders.check(run_dir, folders.PRETRAIN_RUN)  # before the data is loaded
             try:
                 cfg = PretrainConfig(**train_over)
                 model_cfg = SketchRNNConfig(**model_over)
             except ValueError as exc:
                 raise InputError(str(exc)) from None
-            with _preparing(data, cfg.doodles_train, SHAPES):
-                run = engine.Pretrainer(run_dir, data, cfg, model_cfg, dev)
+            spec = data[0] if len(data) == 1 else data
+            with _preparing(engine.data_label(data), cfg.doodles_train, SHAPES):
+                run = engine.Pretrainer(run_dir, spec, cfg, model_cfg, dev, init=start,
+                                        init_source=init)
             target = run_dir
 
         c = run.model_config

@@ -55,7 +55,7 @@ from vinci_cli.creativity.recogniser import (
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.formats import read_ndjson
-from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit, load_labelled
+from vinci_cli.sketch.labelled import LabelledSet, load_labelled, merge_labelled
 from vinci_cli.sketch.strokes import as_stroke3, smooth_polyline, stroke3_to_polylines
 
 CHECKPOINT = "checkpoint.pt"
@@ -605,24 +605,6 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         return rec
 
 
-def merge_labelled(sets: Sequence[LabelledSet], names: Sequence[str]) -> LabelledSet:
-    """One labelled set of several with the same classes (splits concatenated in order)."""
-    first = sets[0]
-    for other, name in zip(sets[1:], names[1:], strict=True):
-        if other.classes != first.classes:
-            raise DataFormatError(f"--data {name}: its classes differ from those of "
-                                  f"{names[0]}")
-    if len(sets) == 1:
-        return first
-
-    def cat(split: str) -> LabelledSplit:
-        parts = [s.split(split) for s in sets]
-        return LabelledSplit([x for p in parts for x in p.sketches],
-                             np.concatenate([p.labels for p in parts]).astype(np.int64))
-
-    return LabelledSet(first.classes, cat("train"), cat("valid"), cat("test"))
-
-
 def load_teachers(data_paths: str | Path | Sequence[str | Path]) -> LabelledSet:
     """The labelled ``.npz`` files of teacher samples (one or several with the same
     classes), merged."""
@@ -640,7 +622,7 @@ def load_teacher_sources(data_paths: str | Path | Sequence[str | Path]
         if not p.is_file():
             raise DataFormatError(f"--data {p}: no such file")
     sets = [load_labelled(p) for p in paths]
-    return (merge_labelled(sets, [str(p) for p in paths]),
+    return (merge_labelled(sets, [f"--data {p}" for p in paths]),
             tuple(len(s.train.sketches) for s in sets))
 
 

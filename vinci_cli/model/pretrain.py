@@ -24,7 +24,7 @@ import csv
 import io
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -72,7 +72,22 @@ def holds_run(out_dir: str | Path) -> bool:
     return (out / CHECKPOINT_FILE).exists() or (out / OLD_CHECKPOINT_FILE).exists()
 
 
-def load_settings(out_dir: str | Path) -> tuple[str, PretrainConfig, SketchRNNConfig]:
+def data_label(data: str | Sequence[str]) -> str:
+    """The ``--data`` of a run as one string (several files joined by ``" --data "``)."""
+    return data if isinstance(data, str) else " --data ".join(data)
+
+
+def _init_source(out: Path) -> str | None:
+    """The model a run in ``out`` trains further (``--init``), or None for a new model."""
+    try:
+        source = json.loads((out / SETTINGS_FILE).read_text(encoding="utf-8")).get("init")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise InputError(f"--resume: {out / SETTINGS_FILE} is unreadable ({exc})") from None
+    return None if source is None else str(source)
+
+
+def load_settings(out_dir: str | Path
+                  ) -> tuple[str | list[str], PretrainConfig, SketchRNNConfig]:
     """The data spec and configs a run in ``out_dir`` was started with (``pretrain.json``)."""
     out = Path(out_dir)
     _refuse_old_checkpoint(out)
@@ -86,7 +101,9 @@ def load_settings(out_dir: str | Path) -> tuple[str, PretrainConfig, SketchRNNCo
         settings = json.loads(path.read_text(encoding="utf-8"))
         cfg = PretrainConfig.from_dict(settings["pretrain"])
         model_cfg = SketchRNNConfig.from_dict(settings["model_request"])
-        data = str(settings["data"])
+        raw = settings["data"]
+        data: str | list[str] = (str(raw) if not isinstance(raw, list)
+                                 else [str(d) for d in raw])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"--resume: {path} is unreadable ({exc})") from None
     return data, cfg, model_cfg
@@ -320,30 +337,50 @@ class Pretrainer:
     def __init__(
         self,
         out_dir: str | Path,
-        data: str | Path,
+        data: str | Path | Sequence[str | Path],
         cfg: PretrainConfig,
         model_config: SketchRNNConfig,
         device: torch.device,
         splits: Splits | None = None,
+        init: SketchRNN | None = None,
+        init_source: str | None = None,
     ) -> None:
+        """``init``: train this model further (its shape, classes and scale factor; fresh
+        Adam moments) instead of a new one of ``model_config``; ``init_source`` names it in
+        the settings. A resumed run of one passes ``init_source`` alone: the weights come
+        from the checkpoint and ``model_config`` is the model's."""
         self.out_dir = Path(out_dir)
-        self.data = str(data)
+        self.data: str | list[str] = (str(data) if isinstance(data, str | Path)
+                                      else [str(d) for d in data])
         self.cfg = cfg
         self.device = device
+        if init is not None:
+            model_config = init.config
+            init_source = init_source or "a model"
+        self.init_source = init_source
         raw = splits if splits is not None else load_data(data, cfg)
-        prep = prepare(raw, model_config.max_seq_len, cfg.offset_limit)
+        # a model trained further keeps its units: offsets divided by its own scale factor
+        prep = prepare(raw, model_config.max_seq_len, cfg.offset_limit,
+                       model_config.scale_factor if init_source is not None else None)
         self.prep = prep
         # The valid split in pixels (clipped and filtered) for the vinci-score NLL.
         self.valid_pixels = [S.denormalise(s, prep.scale_factor) for s in prep.splits.valid]
         self.requested_config = model_config
         # labelled data (teacher samples) make a class-conditional model of its classes
+        classes = prep.splits.classes if prep.splits.labels is not None else ()
+        if init_source is not None and classes != model_config.classes:
+            raise InputError(f"--data {data_label(self.data)}: its classes "
+                             f"({', '.join(classes) or 'none'}) are not those of --init "
+                             f"{init_source} ({', '.join(model_config.classes) or 'none'})")
         self.model_config = replace(
             model_config, scale_factor=prep.scale_factor, max_seq_len=prep.max_len,
-            classes=prep.splits.classes if prep.splits.labels is not None else (),
+            classes=classes,
         )
         labels = prep.splits.labels
         self.train_labels, self.valid_labels = (labels[0], labels[1]) if labels else (None, None)
         self.model = _build_model(self.model_config, cfg.seed).to(device)
+        if init is not None:
+            self.model.load_state_dict(init.state_dict())
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate)
         self.step = 0
         self.rows: list[dict[str, Any]] = []
@@ -375,7 +412,8 @@ class Pretrainer:
         if steps is not None:
             cfg = replace(cfg, steps=steps)
         state, tensors = read_checkpoint(out)
-        run = cls(out, data, cfg, model_cfg, device, splits=splits)
+        init_source = _init_source(out)
+        run = cls(out, data, cfg, model_cfg, device, splits=splits, init_source=init_source)
         try:
             saved = SketchRNN.load(out, device=device)
         except InputError as exc:
@@ -427,6 +465,7 @@ class Pretrainer:
             self.out_dir / SETTINGS_FILE,
             {
                 "data": self.data,
+                **({"init": self.init_source} if self.init_source is not None else {}),
                 "pretrain": asdict(self.cfg),
                 "model_request": self.requested_config.to_dict(),
                 "scale_factor": self.prep.scale_factor,
@@ -444,7 +483,8 @@ class Pretrainer:
             self.out_dir,
             float16=self.cfg.float16,
             metadata={
-                "source": f"vinci pretrain --data {self.data}",
+                "source": f"vinci pretrain --data {data_label(self.data)}"
+                + (f" --init {self.init_source}" if self.init_source is not None else ""),
                 "step": self.step,
                 "valid": self.last_valid,
             },
@@ -625,14 +665,17 @@ class Pretrainer:
 
 def pretrain(
     out_dir: str | Path,
-    data: str | Path,
+    data: str | Path | Sequence[str | Path],
     cfg: PretrainConfig | None = None,
     model_config: SketchRNNConfig | None = None,
     device: str | torch.device = "cpu",
     on_step: Callable[[StepInfo], None] | None = None,
     splits: Splits | None = None,
+    init: SketchRNN | None = None,
+    init_source: str | None = None,
 ) -> PretrainResult:
-    """Train a new Sketch-RNN on ``data`` into ``out_dir`` (missing or empty)."""
+    """Train a new Sketch-RNN (or ``init`` further) on ``data`` into ``out_dir`` (missing
+    or empty)."""
     folders.check(out_dir, folders.PRETRAIN_RUN)  # before the data is loaded
     run = Pretrainer(
         out_dir,
@@ -641,6 +684,8 @@ def pretrain(
         model_config or SketchRNNConfig(),
         torch.device(device),
         splits=splits,
+        init=init,
+        init_source=init_source,
     )
     return run.run(on_step)
 

@@ -23,7 +23,7 @@ from vinci_cli.model.pretrain_config import PretrainConfig
 from vinci_cli.sketch import formats as vdata
 from vinci_cli.sketch import strokes as S
 from vinci_cli.sketch.doodles import doodle_dataset
-from vinci_cli.sketch.labelled import is_labelled_file, load_labelled
+from vinci_cli.sketch.labelled import is_labelled_file, load_labelled, merge_labelled
 
 SHAPES = "shapes"
 """The ``--data`` value that trains on Vinci's own procedural doodles."""
@@ -48,14 +48,31 @@ class Splits(NamedTuple):
         return self.train, self.valid, self.test
 
 
-def load_data(spec: str | Path, cfg: PretrainConfig | None = None) -> Splits:
+def load_data(spec: str | Path | Sequence[str | Path], cfg: PretrainConfig | None = None
+              ) -> Splits:
     """Read ``spec``: ``shapes`` (generated doodles), a ``.npz`` (a sketch-rnn data set or a
-    labelled set, e.g. teacher samples from ``vinci pretrain-data``) or a ``.ndjson`` file.
+    labelled set, e.g. teacher samples from ``vinci pretrain-data``) or a ``.ndjson`` file;
+    or a list of labelled sets with the same classes, merged split by split.
 
     An ``.ndjson`` file has no splits: a permutation derived from ``cfg.seed`` sends 90 % of
     its drawings to train and 5 % each to valid and test.
     """
     cfg = cfg or PretrainConfig()
+    if not isinstance(spec, str | Path):
+        specs = [Path(s) for s in spec]
+        if len(specs) == 1:
+            return load_data(specs[0], cfg)
+        if not specs:
+            raise InputError("--data: give at least one data set")
+        for p in specs:
+            if str(p) != SHAPES and not p.is_file():
+                raise InputError(f"--data {p}: no such file")
+            if not is_labelled_file(p):
+                raise InputError(f"--data {p}: only labelled sets (vinci pretrain-data) can "
+                                 "be given together")
+        ls = merge_labelled([load_labelled(p) for p in specs], [f"--data {p}" for p in specs])
+        return Splits(ls.train.sketches, ls.valid.sketches, ls.test.sketches,
+                      (ls.train.labels, ls.valid.labels, ls.test.labels), ls.classes)
     text = str(spec)
     if text == SHAPES:
         d = doodle_dataset(*cfg.doodle_counts, seed=cfg.seed)
@@ -97,8 +114,10 @@ class Prepared(NamedTuple):
     dropped: int
 
 
-def prepare(splits: Splits, max_seq_len: int, offset_limit: float) -> Prepared:
-    """Filter by length, clip offsets, normalise by the training set's scale factor.
+def prepare(splits: Splits, max_seq_len: int, offset_limit: float,
+            scale_factor: float | None = None) -> Prepared:
+    """Filter by length, clip offsets, normalise by the training set's scale factor (or by
+    ``scale_factor``: a model trained further keeps the units its weights were learnt in).
 
     ``max_len`` (N_max, the padded length) is the longest kept sketch, as in magenta.
     """
@@ -117,7 +136,7 @@ def prepare(splits: Splits, max_seq_len: int, offset_limit: float) -> Prepared:
         raise DataFormatError(
             f"no training or validation sketch has 1..{max_seq_len} rows (--max-seq-len)"
         )
-    scale = S.dataset_scale_factor(kept.train)
+    scale = S.dataset_scale_factor(kept.train) if scale_factor is None else float(scale_factor)
     norm = Splits(*([S.normalise(s, scale) for s in split] for split in kept.sketches),
                   kept.labels, kept.classes)  # type: ignore[call-arg]
     max_len = max(len(s) for split in kept.sketches for s in split)

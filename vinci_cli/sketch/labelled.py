@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,3 +120,21 @@ def load_labelled(path: str | Path) -> LabelledSet:
     except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         raise DataFormatError(f"{p}: not a readable labelled set ({exc})") from None
     return LabelledSet(classes, parts["train"], parts["valid"], parts["test"])
+
+
+def merge_labelled(sets: Sequence[LabelledSet], names: Sequence[str]) -> LabelledSet:
+    """One labelled set of several with the same classes (splits concatenated in order)."""
+    first = sets[0]
+    for other, name in zip(sets[1:], names[1:], strict=True):
+        if other.classes != first.classes:
+            raise DataFormatError(f"{name}: its classes differ from those of "
+                                  f"{names[0]}")
+    if len(sets) == 1:
+        return first
+
+    def cat(split: str) -> LabelledSplit:
+        parts = [s.split(split) for s in sets]
+        return LabelledSplit([x for p in parts for x in p.sketches],
+                             np.concatenate([p.labels for p in parts]).astype(np.int64))
+
+    return LabelledSet(first.classes, cat("train"), cat("valid"), cat("test"))
