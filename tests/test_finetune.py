@@ -222,8 +222,11 @@ def test_finetune_with_candidates_learns_each_starts_best(drawer, monkeypatch):
         return drawn_log_prob(model, *args)
 
     monkeypatch.setattr(ft, "drawn_log_prob", spy)
+    # a small step: Adam's first step moves every one of ~1 M weights by about lr; for the
+    # embedded drawer's sharp densities the second-order change outweighed the first-order
+    # gain at 1e-4 and 1e-5, while the test is about the first-order direction
     cfg = FinetuneConfig(steps=1, batch=2, candidates=3, max_len=8, kl_weight=0.0,
-                         seed_shapes=("blank", "circle"), learning_rate=1e-4,
+                         seed_shapes=("blank", "circle"), learning_rate=1e-6,
                          temperature=0.5)
     seen: list[dict] = []
     tuned = finetune(drawer, cfg, lambda step, st: seen.append(st))

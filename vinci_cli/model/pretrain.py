@@ -44,6 +44,7 @@ from vinci_cli.model.pretrain_data import (
     SketchBatch,
     Sketches,
     Splits,
+    data_label,
     epoch_batches,
     load_data,
     make_batch,
@@ -72,18 +73,13 @@ def holds_run(out_dir: str | Path) -> bool:
     return (out / CHECKPOINT_FILE).exists() or (out / OLD_CHECKPOINT_FILE).exists()
 
 
-def data_label(data: str | Sequence[str]) -> str:
-    """The ``--data`` of a run as one string (several files joined by ``" --data "``)."""
-    return data if isinstance(data, str) else " --data ".join(data)
-
-
 def _init_source(out: Path) -> str | None:
     """The model a run in ``out`` trains further (``--init``), or None for a new model."""
     try:
         source = json.loads((out / SETTINGS_FILE).read_text(encoding="utf-8")).get("init")
     except (OSError, ValueError, AttributeError) as exc:
         raise InputError(f"--resume: {out / SETTINGS_FILE} is unreadable ({exc})") from None
-    return None if source is None else str(source)
+    return source if source is None else str(source)
 
 
 def load_settings(out_dir: str | Path
@@ -345,10 +341,8 @@ class Pretrainer:
         init: SketchRNN | None = None,
         init_source: str | None = None,
     ) -> None:
-        """``init``: train this model further (its shape, classes and scale factor; fresh
-        Adam moments) instead of a new one of ``model_config``; ``init_source`` names it in
-        the settings. A resumed run of one passes ``init_source`` alone: the weights come
-        from the checkpoint and ``model_config`` is the model's."""
+        """``init``: train it further (its shape, classes, scale factor; fresh Adam) instead of
+        a new model; a resumed one passes ``init_source`` (its name) alone."""
         self.out_dir = Path(out_dir)
         self.data: str | list[str] = (str(data) if isinstance(data, str | Path)
                                       else [str(d) for d in data])

@@ -48,6 +48,11 @@ class Splits(NamedTuple):
         return self.train, self.valid, self.test
 
 
+def data_label(data: str | Sequence[str]) -> str:
+    """The ``--data`` of a run as one string (several files joined by ``" --data "``)."""
+    return data if isinstance(data, str) else " --data ".join(data)
+
+
 def load_data(spec: str | Path | Sequence[str | Path], cfg: PretrainConfig | None = None
               ) -> Splits:
     """Read ``spec``: ``shapes`` (generated doodles), a ``.npz`` (a sketch-rnn data set or a
