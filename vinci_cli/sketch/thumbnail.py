@@ -104,11 +104,11 @@ def rasterise_channels(
         width = max(1, round(spec.line_width * k))
         r = width / 2
         last = max(1, len(lines) - 1)
+        points = [[(float(x), float(y)) for x, y in line] for line in lines]  # once, all channels
         for canvas, order in zip(canvases, by_order, strict=True):
             draw = ImageDraw.Draw(canvas)
-            for j, line in enumerate(lines):
+            for j, pts in enumerate(points):
                 ink = round(255 * (1 - (1 - ORDER_LAST) * j / last)) if order else 255
-                pts = [(float(x), float(y)) for x, y in line]
                 if len(pts) > 1:
                     draw.line(pts, fill=ink, width=width, joint="curve")
                 for x, y in (pts[0], pts[-1]):  # round caps (and a dot for a single point)
