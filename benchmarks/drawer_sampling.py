@@ -11,7 +11,7 @@
 3. Continuing the battery's figures, 32 samples each at τ 0.5 (40 new rows at most), z
    from the latent bank and from the prior N(0, I): the share recognised (any class).
 
-    python benchmarks/drawer_sampling.py [--bank-data runs/teachers-qd.npz ...]
+    python benchmarks/drawer_sampling.py [--drawer default] [--bank-data runs/teachers-qd.npz ...]
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("--z-scales", type=float, nargs="+", default=[0.0, 0.5, 1.0])
     ap.add_argument("--bank-data", type=str, nargs="*", default=[])
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--drawer", default="default", help="model to check (default: embedded)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -40,7 +41,7 @@ def main() -> None:
     from vinci_cli.sketch.labelled import load_labelled
     from vinci_cli.sketch.shapes import seed_spec
 
-    model, rec = load_model("default"), load_recogniser()
+    model, rec = load_model(args.drawer), load_recogniser()
     classes = list(model.config.classes)
     bank = model.latents
 
