@@ -10,6 +10,10 @@
    any new rows, the samples that add nothing, and the mean rows.
 3. Continuing the battery's figures, 32 samples each at τ 0.5 (40 new rows at most), z
    from the latent bank and from the prior N(0, I): the share recognised (any class).
+4. The same continuations with the bank code chosen by how well it explains the seed: the
+   code of the class with the highest log-likelihood of the seed's rows (its decoder view,
+   teacher-forced), or one drawn with probability ∝ that likelihood (a posterior over the
+   bank's codes given the seed).
 
     python benchmarks/drawer_sampling.py [--drawer default] [--bank-data runs/teachers-qd.npz ...]
 """
@@ -94,6 +98,54 @@ def main() -> None:
         print(f"battery continuations, z from the {name}: {np.mean(seen):.1%} of {len(seen)} "
               "recognised")
     model.latents = bank
+    if bank is not None:
+        for rule in ("best", "posterior"):
+            seen = []
+            for i, fig in enumerate(figures):
+                labels = choose_labels(model, fig, 32, make_rng(i))
+                z = _codes_for_seed(model, fig, labels, rule, make_rng(100 + i))
+                drawn = sample(model, 32, seed_strokes=fig, labels=labels, temperature=0.5,
+                               z=z, max_len=40, generator=torch_generator(i))
+                seen += [v.recognized for v in rec.classify(drawn)]
+            print(f"battery continuations, the bank code that explains the seed ({rule}): "
+                  f"{np.mean(seen):.1%} of {len(seen)} recognised")
+
+
+@torch.no_grad()
+def _seed_log_likelihood(model, seed: np.ndarray, label: int) -> tuple[np.ndarray, np.ndarray]:
+    """log p(seed rows | code, class) for every bank code of the class (Ha & Eck eqs. 9–10,
+    the seed teacher-forced as the decoder reads it), and the codes."""
+    from vinci_cli.model.mixture import offset_log_density
+    from vinci_cli.model.sampling import decoder_view
+    from vinci_cli.sketch.strokes import normalise, stroke3_to_stroke5
+
+    codes = torch.as_tensor(np.asarray(model.latents.of_class(label).codes), dtype=torch.float32)
+    k = codes.shape[0]
+    rows = stroke3_to_stroke5(normalise(decoder_view(seed), model.config.scale_factor), end=False)
+    target = torch.as_tensor(np.asarray(rows), dtype=torch.float32)
+    start = torch.tensor([[0.0, 0.0, 1.0, 0.0, 0.0]])
+    inputs = torch.cat([start, target[:-1]])[None].expand(k, -1, -1)
+    y, _ = model.decode(inputs, model.condition(codes, torch.full((k,), label)))
+    tg = target[None].expand(k, -1, -1)
+    log_p = offset_log_density(y, tg[..., 0], tg[..., 1], model.config.num_mixture)
+    pen = torch.log_softmax(y[..., :3], -1).gather(-1, tg[..., 2:5].argmax(-1)[..., None])[..., 0]
+    return (log_p + pen).sum(1).numpy(), codes.numpy()
+
+
+def _codes_for_seed(model, seed: np.ndarray, labels: list[int], rule: str,
+                    rng: np.random.Generator) -> np.ndarray:
+    z = np.zeros((len(labels), model.config.z_size), dtype=np.float32)
+    fits: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for b, label in enumerate(labels):
+        if label not in fits:
+            fits[label] = _seed_log_likelihood(model, seed, label)
+        ll, codes = fits[label]
+        if rule == "best":
+            z[b] = codes[int(np.argmax(ll))]
+        else:
+            w = np.exp(ll - ll.max())
+            z[b] = codes[rng.choice(len(w), p=w / w.sum())]
+    return z
 
 
 if __name__ == "__main__":
