@@ -121,7 +121,6 @@ def main() -> None:
     for t, p, v in zip(truth, top1, v_pos, strict=True):
         confusion[t, p] += 1
         confusion[t, k] += v.label == NONE
-    r["humans_none"] = float(confusion[:, k].sum() / len(pos))
     confusion_png(
         confusion, classes, [*classes, "(called none)"],
         f"Recogniser on human drawings: top-1 {r['top1']:.1%} over the 24 classes ('none' "
@@ -168,7 +167,6 @@ def main() -> None:
     rows = [("top-1 on the human drawings of the 24 classes", "top1"),
             ("recognised (any class)", "recognised"),
             ("recognised as the right class", "recognised_right"),
-            ("human drawings of the classes called 'none'", "humans_none"),
             ("held-out negatives not recognised (none or below threshold)", "neg_rejected"),
             ("held-out negatives called 'none'", "neg_none"),
             ("random 40-row scribbles recognised (200)", "scribbles_recognised")]
