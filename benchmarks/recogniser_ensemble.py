@@ -24,19 +24,16 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    from recogniser_result import human_test_drawings
+
     from vinci_cli.creativity.recogniser import load_recogniser, log_softmax_t
-    from vinci_cli.creativity.recogniser_train import quickdraw_name, read_classes
 
     recs = [load_recogniser(p) for p in args.recognisers]
     classes = list(recs[0].classes)
     if any(list(r.classes) != classes for r in recs):
         raise SystemExit("the recognisers must have the same classes")
     k = len(classes)
-    drawings, truth = [], []
-    for i, c in enumerate(classes):
-        got = read_classes(args.quickdraw, [quickdraw_name(c)])
-        drawings += got
-        truth += [i] * len(got)
+    drawings, truth = human_test_drawings(args.quickdraw, classes)
     t = np.array(truth)
     logp = [np.asarray(log_softmax_t(r.logits(drawings), r.temperature, k)) for r in recs]
     for path, lp in zip(args.recognisers, logp, strict=True):

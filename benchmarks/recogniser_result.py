@@ -63,6 +63,19 @@ def confusion_png(confusion: np.ndarray, rows: list[str], cols: list[str], title
     write_bytes(path, buf.getvalue())
 
 
+def human_test_drawings(quickdraw: Path, classes: list[str]) -> tuple[list, list[int]]:
+    """The human drawings of ``classes`` in ``quickdraw`` (the test set) and their class
+    indices."""
+    from vinci_cli.creativity.recogniser_train import quickdraw_name, read_classes
+
+    drawings, truth = [], []
+    for i, c in enumerate(classes):
+        got = read_classes(quickdraw, [quickdraw_name(c)])
+        drawings += got
+        truth += [i] * len(got)
+    return drawings, truth
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recogniser", type=Path, default=None,
@@ -80,16 +93,12 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from vinci_cli.creativity.recogniser import NONE, load_recogniser
-    from vinci_cli.creativity.recogniser_train import quickdraw_name, read_classes
+    from vinci_cli.creativity.recogniser_train import read_classes
 
     rec = load_recogniser(args.recogniser)
     classes = list(rec.classes)
     k = len(classes)
-    pos, truth = [], []
-    for i, c in enumerate(classes):
-        got = read_classes(args.quickdraw, [quickdraw_name(c)])
-        pos += got
-        truth += [i] * len(got)
+    pos, truth = human_test_drawings(args.quickdraw, classes)
     truth_a = np.array(truth)
     held = list(rec.metadata.get("held_out_negatives", []))
     neg = read_classes(args.quickdraw, held)
@@ -121,6 +130,7 @@ def main() -> None:
     for t, p, v in zip(truth, top1, v_pos, strict=True):
         confusion[t, p] += 1
         confusion[t, k] += v.label == NONE
+    r["humans_none"] = float(confusion[:, k].sum() / len(pos))
     confusion_png(
         confusion, classes, [*classes, "(called none)"],
         f"Recogniser on human drawings: top-1 {r['top1']:.1%} over the 24 classes ('none' "
@@ -167,6 +177,7 @@ def main() -> None:
     rows = [("top-1 on the human drawings of the 24 classes", "top1"),
             ("recognised (any class)", "recognised"),
             ("recognised as the right class", "recognised_right"),
+            ("human drawings of the classes called 'none'", "humans_none"),
             ("held-out negatives not recognised (none or below threshold)", "neg_rejected"),
             ("held-out negatives called 'none'", "neg_none"),
             ("random 40-row scribbles recognised (200)", "scribbles_recognised")]
