@@ -105,11 +105,15 @@ def main() -> None:
     ap.add_argument("--classes", nargs="*", default=None, help="only these (a quick look)")
     ap.add_argument("--recogniser", type=Path, default=None,
                     help="judge with this recogniser folder (default: the embedded one)")
+    ap.add_argument("--teacher-again", action="store_true",
+                    help="also draw a second, independent set of teacher samples: how often "
+                    "the teacher itself reaches its own first share (the per-class "
+                    "criterion's noise floor)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     drawer = load_model(args.drawer)
     recogniser = load_recogniser(args.recogniser)
-    rows, overview, captions = [], [], []
+    rows, overview, captions, again = [], [], [], []
     for k, cls in enumerate(drawer.config.classes):
         if args.classes and cls not in args.classes:
             continue
@@ -124,6 +128,11 @@ def main() -> None:
         iw = iw_nll(student, humans, args.iw_samples, torch_generator(derive_seed(args.seed, 3, k)))
         rows.append((cls, share(recogniser, s_sk, cls), share(recogniser, t_sk, cls),
                      float(iw.mean()), float(nll[1]), float(nll[0])))
+        if args.teacher_again:
+            gen = torch_generator(derive_seed(args.seed, 4, k))
+            again.append(share(recogniser, sample(teacher, args.samples,
+                                                  temperature=args.temperature,
+                                                  generator=gen), cls))
         if args.images is not None:
             recs = [SketchRecord(s) for s in s_sk[:8] + t_sk[:8]]
             write_sketches(args.images / f"{cls}.png", recs, columns=8, size=128,
@@ -152,6 +161,12 @@ def main() -> None:
           f"{int((a[:, 0] >= a[:, 1]).sum())} of {len(rows)}; NLL within 10 %: "
           f"{int((a[:, 2] <= 1.1 * a[:, 3]).sum())} of {len(rows)} (IW), "
           f"{int((a[:, 4] <= 1.1 * a[:, 3]).sum())} of {len(rows)} (z = 0)")
+    if again:
+        b = np.asarray(again)
+        print("\nthe teacher again (a second, independent set of samples): recognised "
+              f"{b.mean():.0%} (first set {a[:, 1].mean():.0%}); at least its first share in "
+              f"{int((b >= a[:, 1]).sum())} of {len(rows)} classes; per class "
+              + ", ".join(f"{r[0]} {x:.0%}" for r, x in zip(rows, b, strict=True)))
 
 
 if __name__ == "__main__":
