@@ -250,3 +250,72 @@ def test_a_teacher_that_never_ends_is_one_clear_error() -> None:
     with pytest.raises(InputError, match=r"endless: too few finished samples at "
                                          r"--temperature 0.25 \(0 of \d+ drawn"):
         _draw(model, 4, 0.25, seed=0, batch=8)
+
+
+# --------------------------------------------------------------------------- class heads
+
+
+def headed(rank: int = 2) -> SketchRNN:
+    cfg = SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=12, z_size=4, num_mixture=3,
+                          recurrent_dropout_keep_prob=1.0, classes=CLASSES, class_size=3,
+                          max_seq_len=20, class_head_rank=rank)
+    model = SketchRNN(cfg, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():  # a trained head: not the zero it starts at
+        model.decoder.class_head.b.normal_(generator=torch.Generator().manual_seed(5))
+        model.decoder.class_head.bias.normal_(generator=torch.Generator().manual_seed(6))
+    return model
+
+
+def test_class_heads_start_at_zero_and_then_change_the_output() -> None:
+    fresh = SketchRNN(headed().config, generator=torch.Generator().manual_seed(1))
+    assert torch.count_nonzero(fresh.decoder.class_head.b) == 0
+    assert torch.count_nonzero(fresh.decoder.class_head.a) > 0
+    model = headed()
+    model.eval()
+    x5, lengths, labels = batch()
+    out = model(x5, lengths, sample_z=False, labels=labels).output
+    plain = SketchRNN(model.config.__class__(**{**model.config.to_dict(), "class_head_rank": 0}),
+                      init_weights=False)
+    plain.load_state_dict(model.state_dict(), strict=False)
+    plain.eval()
+    assert not torch.allclose(out, plain(x5, lengths, sample_z=False, labels=labels).output)
+    with pytest.raises(ValueError, match="class labels"):
+        model.decode(torch.zeros(1, 3, 5), model.condition(torch.zeros(1, 4),
+                                                           torch.tensor([0])))
+
+
+def test_bound_class_equals_the_headed_class_model_step_and_sequence() -> None:
+    model = headed()
+    model.eval()
+    x5, lengths, labels = batch()
+    z = torch.randn(4, 4, generator=torch.Generator().manual_seed(7))
+    cond = model.condition(z, labels)
+    seq, _ = model.decode(x5, cond, labels=labels)
+    one_step, _ = model.step_raw(x5[:, 0], model.initial_state(cond, 4), cond, labels=labels)
+    assert torch.allclose(one_step, seq[:, 0], atol=1e-6)
+    for b in range(4):
+        bound = bind_class(model, int(labels[b]))
+        assert bound.decoder.class_head is None and bound.config.class_head_rank == 0
+        got, _ = bound.decode(x5[b : b + 1], z[b : b + 1])
+        assert torch.allclose(got, seq[b : b + 1], atol=1e-5)
+    # sampling the class model with labels equals sampling the bound one
+    a = sample(model, 2, labels=1, z=z[0], generator=torch.Generator().manual_seed(3))
+    c = sample(bind_class(model, 1), 2, z=z[0], generator=torch.Generator().manual_seed(3))
+    assert all(np.allclose(u, v, atol=1e-4) for u, v in zip(a, c, strict=True))
+    with pytest.raises(ValueError, match="one class at a time"):
+        sketch_nll([model], [a[0]])
+
+
+def test_class_heads_are_saved_and_loaded(tmp_path) -> None:
+    model = headed(rank=3)
+    model.save(tmp_path / "m")
+    back = SketchRNN.load(tmp_path / "m")
+    assert back.config.class_head_rank == 3
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in back.state_dict().items())
+
+
+def test_class_head_rank_is_checked() -> None:
+    with pytest.raises(ValueError, match="class_head_rank"):
+        SketchRNNConfig(class_head_rank=-1)
+    assert SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=8, z_size=4,
+                                     class_head_rank=2)).decoder.class_head is None

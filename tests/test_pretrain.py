@@ -526,6 +526,35 @@ def test_init_trains_a_model_further_in_its_own_units(tmp_path) -> None:
                      init=start, init_source="base")
 
 
+def test_init_adds_class_heads_that_start_at_zero(tmp_path) -> None:
+    a, b, _ = _labelled_files(tmp_path)
+    P.pretrain(tmp_path / "base", str(a), _cfg(steps=2), TINY)
+    start = SketchRNN.load(tmp_path / "base")
+    run = P.Pretrainer(tmp_path / "heads", str(a), _cfg(steps=3),
+                       SketchRNNConfig(class_head_rank=2), torch.device("cpu"), init=start,
+                       init_source="base")
+    assert run.model_config.class_head_rank == 2 and run.model.decoder.class_head is not None
+    # step 0 is the init model: its weights, and heads whose correction is zero
+    shared = {k: v for k, v in run.model.state_dict().items() if "class_head" not in k}
+    assert all(torch.equal(v, start.state_dict()[k]) for k, v in shared.items())
+    x = torch.zeros(2, 4, 5)
+    x[..., 2] = 1.0
+    lab = torch.tensor([0, 1])
+    cond = start.condition(torch.zeros(2, 4), lab)
+    run.model.eval()
+    start.eval()
+    assert torch.allclose(run.model.decode(x, cond, labels=lab)[0], start.decode(x, cond)[0])
+    run.run()
+    trained = SketchRNN.load(tmp_path / "heads")
+    assert trained.config.class_head_rank == 2
+    assert torch.count_nonzero(trained.decoder.class_head.b) > 0
+    again = P.resume_pretrain(tmp_path / "heads", steps=4)
+    assert again.step == 4
+    with pytest.raises(InputError, match="already has class heads"):
+        P.Pretrainer(tmp_path / "x", str(a), _cfg(), SketchRNNConfig(class_head_rank=3),
+                     torch.device("cpu"), init=trained, init_source="heads")
+
+
 def test_cli_init_and_repeated_data(runner, tmp_path) -> None:
     a, b, _ = _labelled_files(tmp_path)
     P.pretrain(tmp_path / "base", str(a), _cfg(steps=2), TINY)
@@ -545,6 +574,19 @@ def test_cli_init_and_repeated_data(runner, tmp_path) -> None:
         "pretrain", "--data", str(a), "--init", str(tmp_path / "nothing"), "-o",
         str(tmp_path / "y")]))
     assert "nothing" in line
+    heads = runner.invoke(app, ["pretrain", "--data", str(a), "--init", str(tmp_path / "base"),
+                                "--class-head-rank", "2", "--batch-size", "10", "--steps", "1",
+                                "-o", str(tmp_path / "heads")])
+    assert heads.exit_code == 0, heads.stderr
+    assert SketchRNN.load(tmp_path / "heads").config.class_head_rank == 2
+    unlabelled = runner.invoke(app, [
+        "pretrain", "--data", "shapes", "--class-head-rank", "2", "--doodles-train", "20",
+        "-o", str(tmp_path / "z")])
+    assert unlabelled.exit_code == 2 and "Traceback" not in unlabelled.stderr
+    assert "--class-head-rank" in unlabelled.stderr.strip().splitlines()[-1]
+    line = _one_line_error(runner.invoke(app, [
+        "pretrain", "--data", str(a), "--class-head-rank", "-1", "-o", str(tmp_path / "w")]))
+    assert "class_head_rank" in line
     more = runner.invoke(app, ["pretrain", "--resume", str(tmp_path / "more"), "--steps", "3"])
     assert more.exit_code == 0, more.stderr
     assert "step 3/3" in more.stdout

@@ -22,6 +22,7 @@ _MODEL_FIELDS = (
     "max_seq_len",
     "recurrent_dropout_keep_prob",
     "class_size",
+    "class_head_rank",
 )
 _TRAIN_FIELDS = (
     "batch_size",
@@ -273,6 +274,11 @@ def register(app: typer.Typer) -> None:
         class_size: Annotated[
             int | None, typer.Option(help="Class embedding size (labelled data only).")
         ] = None,
+        class_head_rank: Annotated[
+            int | None, typer.Option(help="Rank of each class's own correction to the "
+                                     "output layer (labelled data only; 0 = one shared head). "
+                                     "Allowed with --init: adds heads that start at zero.")
+        ] = None,
         unconditional: Annotated[
             bool, typer.Option("--unconditional", help="Decoder only (no encoder, no z).")
         ] = False,
@@ -364,7 +370,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--data is required (FILE.npz, FILE.ndjson or 'shapes')")
             start = None
             if init is not None:
-                shaped = [_flag(k) for k in model_over]
+                shaped = [_flag(k) for k in model_over if k != "class_head_rank"]
                 if shaped:
                     raise InputError(f"--init {init} brings its own shape; drop "
                                      f"{', '.join(shaped)}")

@@ -38,7 +38,9 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
     if not 0 <= index < len(cfg.classes):
         raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
     emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
-    bound = _bind_embedding(model, emb, cfg.classes[index])
+    mix = torch.zeros(len(cfg.classes), device=emb.device)
+    mix[index] = 1.0
+    bound = _bind_embedding(model, emb, mix, cfg.classes[index])
     bound.latents = None if model.latents is None else model.latents.of_class(index)
     return bound
 
@@ -52,16 +54,23 @@ def bind_mean_class(model: SketchRNN) -> SketchRNN:
     if not model.config.classes:
         raise ValueError("this model has no classes to average")
     emb = model.class_embedding.weight.mean(dim=0)  # type: ignore[union-attr]
-    bound = _bind_embedding(model, emb, "mean of classes")
+    mix = torch.full((len(model.config.classes),), 1.0 / len(model.config.classes),
+                     device=emb.device)
+    bound = _bind_embedding(model, emb, mix, "mean of classes")
     bound.latents = None if model.latents is None else model.latents.pooled()
     return bound
 
 
-def _bind_embedding(model: SketchRNN, emb: torch.Tensor, name: str) -> SketchRNN:
+def _bind_embedding(model: SketchRNN, emb: torch.Tensor, mix: torch.Tensor,
+                    name: str) -> SketchRNN:
+    """Fold the class embedding ``emb`` and the class heads' correction for the class
+    mixture ``mix`` (one-hot, or uniform for the mean class) into an ordinary model."""
     cfg = model.config
     if cfg.layer_norm:
         raise ValueError("class binding needs a plain (not layer-norm) decoder")
-    bound = SketchRNN(replace(cfg, classes=()), metadata={
+    head = model.decoder.class_head
+    delta_w, delta_b = head.folded(mix) if head is not None else (0.0, 0.0)
+    bound = SketchRNN(replace(cfg, classes=(), class_head_rank=0), metadata={
         **model.metadata, "name": name, "class": name,
         "class_of": model.metadata.get("name", "class-conditional model")},
         init_weights=False).to(model.device)
@@ -76,6 +85,10 @@ def _bind_embedding(model: SketchRNN, emb: torch.Tensor, name: str) -> SketchRNN
             dst[key].copy_(src[key][:, : cfg.z_size])
         elif key == "decoder.init.bias":
             dst[key].copy_(src[key] + src["decoder.init.weight"][:, cfg.z_size:] @ emb)
+        elif key == "decoder.output.weight":
+            dst[key].copy_(src[key] + delta_w)
+        elif key == "decoder.output.bias":
+            dst[key].copy_(src[key] + delta_b)
         else:
             dst[key].copy_(src[key])
     bound.train(model.training)

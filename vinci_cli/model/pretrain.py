@@ -20,8 +20,6 @@ ever read: the old ``trainer.pt`` checkpoints are refused. The folder carries th
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -40,6 +38,7 @@ from vinci_cli import fileio, folders
 from vinci_cli.errors import InputError, TrainingError
 from vinci_cli.model.classes import bind_class
 from vinci_cli.model.pretrain_config import PretrainConfig, kl_weight, learning_rate
+from vinci_cli.model.pretrain_curves import plot_curves, write_metrics
 from vinci_cli.model.pretrain_data import (
     SketchBatch,
     Sketches,
@@ -180,22 +179,6 @@ class PretrainResult(NamedTuple):
     dropped: int
 
 
-METRIC_FIELDS = (
-    "step",
-    "epoch",
-    "split",
-    "loss",
-    "recon",
-    "kl",
-    "offset",
-    "pen",
-    "nll",
-    "lr",
-    "kl_weight",
-    "wall_s",
-)
-
-
 def _tensors(batch: SketchBatch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     return (torch.from_numpy(batch.x5).to(device), torch.from_numpy(batch.lengths).to(device))
 
@@ -266,65 +249,22 @@ def evaluate(
     return result
 
 
+def _with_heads(config: SketchRNNConfig, rank: int) -> SketchRNNConfig:
+    """``--init``'s own config, with class heads of ``rank`` added when it has none."""
+    if not rank or rank == config.class_head_rank:
+        return config
+    if config.class_head_rank:
+        raise InputError(f"--class-head-rank {rank}: the --init model already has class heads "
+                         f"of rank {config.class_head_rank}")
+    try:
+        return replace(config, class_head_rank=rank)
+    except ValueError as exc:
+        raise InputError(f"--class-head-rank: {exc}") from None
+
+
 def _build_model(config: SketchRNNConfig, seed: int) -> SketchRNN:
     """A fresh model whose initial weights are fixed by ``seed``."""
     return SketchRNN(config, generator=torch_generator(derive_seed(seed, 5, 0)))
-
-
-def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=METRIC_FIELDS, extrasaction="ignore")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in METRIC_FIELDS})
-    fileio.write_text(path, out.getvalue())
-
-
-def plot_curves(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Loss curves (train loss/recon, validation recon and NLL) as a PNG, atomically."""
-    import matplotlib  # heavy and only needed for the PNG: imported when plotting
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 4.5), dpi=100)
-    ax = fig.add_subplot(1, 1, 1)
-    train = [r for r in rows if r["split"] == "train"]
-    valid = [r for r in rows if r["split"] == "valid"]
-    if train:
-        ax.plot([r["step"] for r in train], [r["loss"] for r in train], lw=1, label="train loss")
-        ax.plot(
-            [r["step"] for r in train], [r["recon"] for r in train], lw=1, label="train recon $L_R$"
-        )
-    if valid:
-        ax.plot(
-            [r["step"] for r in valid],
-            [r["recon"] for r in valid],
-            "o-",
-            ms=3,
-            label="valid recon $L_R$",
-        )
-        if any(r.get("nll") is not None for r in valid):
-            ax2 = ax.twinx()
-            ax2.plot(
-                [r["step"] for r in valid],
-                [r.get("nll") for r in valid],
-                "s--",
-                ms=3,
-                color="tab:red",
-                label="valid NLL / step (pixels)",
-            )
-            ax2.set_ylabel("valid NLL per step (pixel units)")
-            ax2.legend(loc="upper center", fontsize=8)
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss (model units)")
-    ax.set_title("Sketch-RNN pre-training")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    fileio.write_bytes(path, buf.getvalue())
 
 
 class Pretrainer:
@@ -349,7 +289,7 @@ class Pretrainer:
         self.cfg = cfg
         self.device = device
         if init is not None:
-            model_config = init.config
+            model_config = _with_heads(init.config, model_config.class_head_rank)
             init_source = init_source or "a model"
         self.init_source = init_source
         raw = splits if splits is not None else load_data(data, cfg)
@@ -370,11 +310,18 @@ class Pretrainer:
             model_config, scale_factor=prep.scale_factor, max_seq_len=prep.max_len,
             classes=classes,
         )
+        if self.model_config.class_head_rank and not classes:
+            raise InputError(f"--class-head-rank: --data {data_label(self.data)} has no "
+                             "classes (class heads need a labelled set)")
         labels = prep.splits.labels
         self.train_labels, self.valid_labels = (labels[0], labels[1]) if labels else (None, None)
         self.model = _build_model(self.model_config, cfg.seed).to(device)
         if init is not None:
-            self.model.load_state_dict(init.state_dict())
+            # Class heads added to a model without them start at zero (model/class_head.py).
+            missing, unexpected = self.model.load_state_dict(init.state_dict(), strict=False)
+            if unexpected or any(not k.startswith("decoder.class_head.") for k in missing):
+                raise InputError(f"--init {init_source}: its weights do not fit the model "
+                                 f"({', '.join(unexpected or missing)})")
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate)
         self.step = 0
         self.rows: list[dict[str, Any]] = []
@@ -471,7 +418,7 @@ class Pretrainer:
             self.out_dir / CHECKPOINT_WEIGHTS,
             st_save(self._tensors_to_save(), metadata={"format": CHECKPOINT_FORMAT}),
         )
-        _write_metrics(self.out_dir / METRICS_FILE, self.rows)
+        write_metrics(self.out_dir / METRICS_FILE, self.rows)
         plot_curves(self.out_dir / CURVE_FILE, self.rows)
         self.model.save(
             self.out_dir,

@@ -174,8 +174,9 @@ def sample(
                 zt = zt.expand(n, -1)
             if tuple(zt.shape) != (n, cfg.z_size):
                 raise ValueError(f"z must have shape ({cfg.z_size},) or ({n}, {cfg.z_size})")
-    if lab is not None:
-        zt = model.condition(zt, lab.to(device))
+    lab_dev = None if lab is None else lab.to(device)
+    if lab_dev is not None:
+        zt = model.condition(zt, lab_dev)
     step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
 
     seed_len = torch.tensor([len(s) for s in views], device=device)
@@ -199,7 +200,7 @@ def sample(
         drawn: list[Tensor] = []
         keep: list[Tensor] = []
         for t in range(longest + max_len):
-            y, state = model.step_raw(x, state, zt)
+            y, state = model.step_raw(x, state, zt, labels=lab_dev)
             k = (t - seed_len).clamp(0, max_len - 1)
             offsets, pen = _sample_rows(
                 y, step_noise[rows, k], cfg.num_mixture, temperature, greedy

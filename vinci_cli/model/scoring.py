@@ -45,6 +45,9 @@ def _group_key(model: SketchRNN) -> tuple:
 def _build_group(models: list[SketchRNN], index: list[int], dtype: torch.dtype) -> _Group:
     ws, bs, wos, bos, h0s, c0s, lns = [], [], [], [], [], [], []
     for m in models:
+        if m.decoder.class_head is not None:
+            raise ValueError("a model with class heads is scored one class at a time "
+                             "(bind_class)")
         cell = m.decoder.cell
         hidden = cell.hidden_size
         ws.append(torch.cat([cell.weight_ih[:5], cell.weight_hh], dim=0))

@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from vinci_cli.errors import ModelFormatError, ModelNotFoundError
 from vinci_cli.fileio import write_bytes, write_json
+from vinci_cli.model.class_head import ClassHead
 from vinci_cli.model.ideas import IDEAS_FILE, IdeaPolicy, load_ideas, save_ideas
 from vinci_cli.model.latents import LATENTS_FILE, LatentBank, load_latents, save_latents
 from vinci_cli.model.lstm import (
@@ -92,6 +93,12 @@ class SketchRNNConfig:
     Sketch-RNN's weak point)."""
     class_size: int = 32
     """Size of the class embedding (used only with ``classes``)."""
+    class_head_rank: int = 0
+    """Rank of each class's own correction to the MDN output layer
+    (:mod:`vinci_cli.model.class_head`; used only with ``classes``); 0: the classes share
+    one head. The paper's
+    one-class models have a head each; sharing one among 24 classes was measured to cost
+    recognisable drawings (docs/pretrain.md)."""
 
     def __post_init__(self) -> None:
         for name in ("enc_rnn_size", "dec_rnn_size", "z_size", "num_mixture", "max_seq_len"):
@@ -116,6 +123,9 @@ class SketchRNNConfig:
                 raise ValueError("classes must be distinct non-empty names")
             if not isinstance(self.class_size, int) or self.class_size < 1:
                 raise ValueError(f"class_size must be a positive integer, got {self.class_size!r}")
+        rank = self.class_head_rank
+        if not isinstance(rank, int) or isinstance(rank, bool) or rank < 0:
+            raise ValueError(f"class_head_rank must be an integer >= 0, got {rank!r}")
         if not (math.isfinite(self.scale_factor) and self.scale_factor > 0):
             raise ValueError(f"scale_factor must be a positive number, got {self.scale_factor!r}")
 
@@ -289,6 +299,9 @@ class Decoder(nn.Module):
         )
         self.init = nn.Linear(config.cond_size, 2 * size) if config.conditional else None
         self.output = nn.Linear(size, config.output_size)
+        self.class_head = (ClassHead(len(config.classes), size, config.output_size,
+                                     config.class_head_rank)
+                           if config.class_head_rank and config.classes else None)
 
 
 # --------------------------------------------------------------------------- model
@@ -333,7 +346,7 @@ class SketchRNN(nn.Module):
         generator = generator or fresh_generator()
         with torch.no_grad():
             for module in self.modules():
-                if isinstance(module, LSTMCell):
+                if isinstance(module, LSTMCell | ClassHead):
                     module.reset_parameters(generator)
                 elif isinstance(module, nn.Linear):
                     bound = 1.0 / math.sqrt(module.in_features)
@@ -399,6 +412,16 @@ class SketchRNN(nn.Module):
         h, c = hc.split(self.config.dec_rnn_size, dim=-1)
         return LSTMState(h, c)
 
+    def _output(self, h: Tensor, labels: Tensor | None) -> Tensor:
+        """The MDN head's raw output; a model with class heads adds its class's correction."""
+        y = self.decoder.output(h)
+        if self.decoder.class_head is None:
+            return y
+        if labels is None:
+            raise ValueError("a model with class heads needs class labels to decode "
+                             "(or bind one class first)")
+        return y + self.decoder.class_head(h, labels)
+
     def _z_projection(self, z: Tensor | None) -> Tensor | None:
         """The constant z part of the decoder input projection, ``z · W_ih[5:]``."""
         if not self.config.conditional:
@@ -420,15 +443,17 @@ class SketchRNN(nn.Module):
         state: LSTMState,
         z: Tensor | None = None,
         generator: torch.Generator | None = None,
+        labels: Tensor | None = None,
     ) -> tuple[Tensor, LSTMState]:
-        """One decoder step; raw MDN output ``(B, 3 + 6M)`` and the new state."""
+        """One decoder step; raw MDN output ``(B, 3 + 6M)`` and the new state. ``z`` is the
+        conditioning vector (:meth:`condition`); ``labels`` the classes (class heads only)."""
         x5 = dropout(x5, self.config.input_dropout_keep_prob if self.training else 1.0, generator)
         xw = self._x_projection(x5, self._z_projection(z))
         state = self.decoder.cell.recur(xw, state, generator)
         h = dropout(
             state.h, self.config.output_dropout_keep_prob if self.training else 1.0, generator
         )
-        return self.decoder.output(h), state
+        return self._output(h, labels), state
 
     def step(
         self,
@@ -436,9 +461,10 @@ class SketchRNN(nn.Module):
         state: LSTMState,
         z: Tensor | None = None,
         generator: torch.Generator | None = None,
+        labels: Tensor | None = None,
     ) -> tuple[MixtureParams, LSTMState]:
         """One decoder step for a batch: input = previous stroke-5 ``(B, 5)`` ⊕ z."""
-        y, state = self.step_raw(x5, state, z, generator)
+        y, state = self.step_raw(x5, state, z, generator, labels)
         return split_output(y, self.config.num_mixture), state
 
     def decode(
@@ -447,10 +473,12 @@ class SketchRNN(nn.Module):
         z: Tensor | None = None,
         state: LSTMState | None = None,
         generator: torch.Generator | None = None,
+        labels: Tensor | None = None,
     ) -> tuple[Tensor, LSTMState]:
         """Teacher-forced decoder over ``inputs (B, T, 5)`` (start token first).
 
-        Returns raw outputs ``(B, T, 3 + 6M)`` and the final state.
+        Returns raw outputs ``(B, T, 3 + 6M)`` and the final state (``labels``: the
+        classes, for a model with class heads).
         """
         batch = inputs.shape[0]
         if state is None:
@@ -463,14 +491,14 @@ class SketchRNN(nn.Module):
             full = inputs if z is None else torch.cat(
                 [inputs, z.unsqueeze(1).expand(-1, inputs.shape[1], -1)], dim=-1)
             h, state = cell.sequence(full, state)
-            return self.decoder.output(dropout(h, keep_out, generator)), state
+            return self._output(dropout(h, keep_out, generator), labels), state
         xw = self._x_projection(inputs, self._z_projection(z))
         hs = []
         for xw_t in xw.unbind(1):  # unbind: O(T) backward (see Encoder.forward)
             state = self.decoder.cell.recur(xw_t, state, generator)
             hs.append(state.h)
         h = dropout(torch.stack(hs, dim=1), keep_out, generator)
-        return self.decoder.output(h), state
+        return self._output(h, labels), state
 
     def forward(
         self,
@@ -494,7 +522,8 @@ class SketchRNN(nn.Module):
         start = torch.zeros(batch, 1, 5, device=x5.device, dtype=x5.dtype)
         start[:, :, 2] = 1.0
         inputs = torch.cat([start, x5[:, :-1]], dim=1)
-        output, _ = self.decode(inputs, self.condition(z, labels), generator=generator)
+        output, _ = self.decode(inputs, self.condition(z, labels), generator=generator,
+                                labels=labels)
         return ForwardOutput(output, mu, presig, z)
 
     def losses(

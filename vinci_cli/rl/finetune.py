@@ -232,7 +232,8 @@ def drawn_log_prob(model: SketchRNN, views: list[np.ndarray], news: list[np.ndar
     x = torch.from_numpy(x5).to(device)
     start = torch.zeros(len(rows), 1, 5, device=device)
     start[:, :, 2] = 1.0
-    out, _ = model.decode(torch.cat([start, x[:, :-1]], 1), model.condition(z, labels))
+    out, _ = model.decode(torch.cat([start, x[:, :-1]], 1), model.condition(z, labels),
+                          labels=labels)
     out = temper(out, model.config.num_mixture, temperature)
     log_off = offset_log_density(out, x[..., 0], x[..., 1], model.config.num_mixture)
     log_pen = torch.log_softmax(out[..., :3], -1).gather(-1, x[..., 2:5].argmax(-1, keepdim=True))
