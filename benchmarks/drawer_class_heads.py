@@ -15,9 +15,10 @@ stage-2 data with the stage-2 schedule continued (``--learning-rate 1.51e-4`` is
 stage 2's decayed rate stood at its last step), ``--steps`` steps. Then each class's head
 is folded into an ordinary one-class model (``bind_class`` plus ``ΔW_c``) and 32
 blank-page samples a class at τ 0.5 (the seeds of ``drawer_result.py``'s drawer column)
-are judged by the embedded recogniser. The control is the same run without heads: three
-more epochs of stage 2 (``vinci pretrain --resume``), 63 %. Nothing is written but the
-printout (and ``--images``: 8 samples of every class).
+are judged by the embedded recogniser, and one more set for each further
+``--sample-seeds`` seed (one set's share is known to about ±2 points). The control is
+the same run without heads: three more epochs of stage 2 (``vinci pretrain --resume``).
+Nothing is written but the printout (and ``--images``: 8 samples of every class).
 """
 
 from __future__ import annotations
@@ -85,6 +86,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--images", type=Path, default=None)
+    ap.add_argument("--sample-seeds", type=int, nargs="+", default=[0, 11, 12],
+                    help="one set of 32 samples a class per seed (0: drawer_result.py's)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     init = SketchRNN.load(args.init)
@@ -117,21 +120,29 @@ def main() -> None:
     model.decoder.output = heads.base
     model.latents = init.latents
     recogniser = load_recogniser(None)
-    shares, records = [], []
+    records = []
     with torch.no_grad():
         dw = heads.delta_w()
-        for k, cls in enumerate(model.config.classes):
+        ones = []
+        for k in range(len(model.config.classes)):
             one = bind_class(model, k)
             one.decoder.output.weight += dw[k].T
             one.decoder.output.bias += heads.bias[k]
-            sk = sample(one, 32, temperature=0.5, generator=torch_generator(derive_seed(0, 1, k)))
-            shares.append(np.mean([v.label == cls and v.recognized
-                                   for v in recogniser.classify(sk)]))
-            records += [SketchRecord(s) for s in sk[:8]]
+            ones.append(one)
+        for seed in args.sample_seeds:
+            shares = []
+            for k, (cls, one) in enumerate(zip(model.config.classes, ones, strict=True)):
+                sk = sample(one, 32, temperature=0.5,
+                            generator=torch_generator(derive_seed(seed, 1, k)))
+                shares.append(np.mean([v.label == cls and v.recognized
+                                       for v in recogniser.classify(sk)]))
+                if seed == args.sample_seeds[0]:
+                    records += [SketchRecord(s) for s in sk[:8]]
+            print(f"sample seed {seed}: recognised {np.mean(shares):.3f}:", ", ".join(
+                f"{c} {s:.2f}" for c, s in zip(model.config.classes, shares, strict=True)),
+                flush=True)
     if args.images is not None:
         write_sketches(args.images, records, columns=8, size=128, plain=True)
-    print(f"recognised {np.mean(shares):.3f}:", ", ".join(
-        f"{c} {s:.2f}" for c, s in zip(model.config.classes, shares, strict=True)))
 
 
 if __name__ == "__main__":

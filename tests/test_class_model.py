@@ -287,7 +287,7 @@ def test_class_heads_start_at_zero_and_then_change_the_output() -> None:
 def test_bound_class_equals_the_headed_class_model_step_and_sequence() -> None:
     model = headed()
     model.eval()
-    x5, lengths, labels = batch()
+    x5, _, labels = batch()
     z = torch.randn(4, 4, generator=torch.Generator().manual_seed(7))
     cond = model.condition(z, labels)
     seq, _ = model.decode(x5, cond, labels=labels)

@@ -527,7 +527,7 @@ def test_init_trains_a_model_further_in_its_own_units(tmp_path) -> None:
 
 
 def test_init_adds_class_heads_that_start_at_zero(tmp_path) -> None:
-    a, b, _ = _labelled_files(tmp_path)
+    a, _, _ = _labelled_files(tmp_path)
     P.pretrain(tmp_path / "base", str(a), _cfg(steps=2), TINY)
     start = SketchRNN.load(tmp_path / "base")
     run = P.Pretrainer(tmp_path / "heads", str(a), _cfg(steps=3),
@@ -550,6 +550,10 @@ def test_init_adds_class_heads_that_start_at_zero(tmp_path) -> None:
     assert torch.count_nonzero(trained.decoder.class_head.b) > 0
     again = P.resume_pretrain(tmp_path / "heads", steps=4)
     assert again.step == 4
+    P.Pretrainer(tmp_path / "straight", str(a), _cfg(steps=4), SketchRNNConfig(class_head_rank=2),
+                 torch.device("cpu"), init=start, init_source="base").run()
+    ws, wr = _weights(tmp_path / "straight"), _weights(tmp_path / "heads")
+    assert all(torch.equal(ws[k], wr[k]) for k in ws)  # resumed = uninterrupted, bit for bit
     with pytest.raises(InputError, match="already has class heads"):
         P.Pretrainer(tmp_path / "x", str(a), _cfg(), SketchRNNConfig(class_head_rank=3),
                      torch.device("cpu"), init=trained, init_source="heads")
