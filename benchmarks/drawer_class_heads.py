@@ -1,23 +1,26 @@
-"""Does the drawer lack capacity where the classes part? Per-class output heads, measured.
+"""Does the drawer lack capacity where the classes part? A full output matrix a class.
 
 Usage::
 
     python benchmarks/drawer_class_heads.py --init runs/drawer-sharp2 \\
         --data runs/teachers-qd-t06.npz runs/teachers-qd-t04.npz runs/teachers-qd-t04b.npz \\
-        [--steps 3600] [--rank 0] [--learning-rate 1.51e-4] [--seed 7] [--threads 2]
+        [--steps 3600] [--learning-rate 1.51e-4] [--seed 7] [--threads 2]
 
 An experiment, not a Vinci feature (docs/pretrain.md, "Per-class output heads"). The
 class-conditional drawer shares one mixture-density head (h → 3 + 6M, Ha & Eck eq. 3–4)
 among its 24 classes, where its teachers have one decoder each. This gives each class its
-own correction ``ΔW_c h + Δb_c`` on top of the shared head (full, or of rank ``--rank``),
-started at zero so step 0 is the shipped model, and trains everything further on the
-stage-2 data with the stage-2 schedule continued (``--learning-rate 1.51e-4`` is where
-stage 2's decayed rate stood at its last step), ``--steps`` steps. Then each class's head
+own full correction ``ΔW_c h + Δb_c`` on top of the shared head, started at zero so
+step 0 is the shipped model, and trains everything further on the stage-2 data with the
+stage-2 schedule continued (``--learning-rate 1.51e-4`` is where stage 2's decayed rate
+stood at its last step), ``--steps`` steps. Then each class's head
 is folded into an ordinary one-class model (``bind_class`` plus ``ΔW_c``) and 32
 blank-page samples a class at τ 0.5 (the seeds of ``drawer_result.py``'s drawer column)
 are judged by the embedded recogniser, and one more set for each further
 ``--sample-seeds`` seed (one set's share is known to about ±2 points). The control is
 the same run without heads: three more epochs of stage 2 (``vinci pretrain --resume``).
+Low-rank heads are Vinci's own (``vinci pretrain --class-head-rank R``,
+:mod:`vinci_cli.model.class_head`); a full matrix a class is over the size budget, so it
+lives only here.
 Nothing is written but the printout (and ``--images``: 8 samples of every class).
 """
 
@@ -44,35 +47,23 @@ from vinci_cli.sketch.render import write_sketches
 
 
 class ClassHeads(nn.Module):
-    """The shared head plus a per-class correction, chosen by ``labels`` (set per batch)."""
+    """The shared head plus a full per-class correction, chosen by ``labels`` (set per
+    batch), zero at the start."""
 
-    def __init__(self, base: nn.Linear, n_classes: int, rank: int, seed: int) -> None:
+    def __init__(self, base: nn.Linear, n_classes: int) -> None:
         super().__init__()
-        self.base, self.rank = base, rank
-        h, o = base.in_features, base.out_features
-        if rank:
-            gen = torch_generator(seed)
-            self.a = nn.Parameter(torch.randn(n_classes, h, rank, generator=gen) * 0.01)
-            self.b = nn.Parameter(torch.zeros(n_classes, rank, o))  # zero: ΔW starts at 0
-        else:
-            self.w = nn.Parameter(torch.zeros(n_classes, h, o))
-        self.bias = nn.Parameter(torch.zeros(n_classes, o))
+        self.base = base
+        self.w = nn.Parameter(torch.zeros(n_classes, base.in_features, base.out_features))
+        self.bias = nn.Parameter(torch.zeros(n_classes, base.out_features))
         self.labels: torch.Tensor | None = None
 
     @property
     def weight(self) -> torch.Tensor:  # SketchRNN.device reads the head's weight
         return self.base.weight
 
-    def delta_w(self) -> torch.Tensor:
-        return self.a @ self.b if self.rank else self.w
-
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         lab = self.labels
-        if self.rank:
-            d = torch.einsum("btr,bro->bto", torch.einsum("bth,bhr->btr", h, self.a[lab]),
-                             self.b[lab])
-        else:
-            d = torch.einsum("bth,bho->bto", h, self.w[lab])
+        d = torch.einsum("bth,bho->bto", h, self.w[lab])
         return self.base(h) + d + self.bias[lab][:, None, :]
 
 
@@ -81,7 +72,6 @@ def main() -> None:
     ap.add_argument("--init", type=Path, required=True, help="the stage-2 run (or model) folder")
     ap.add_argument("--data", nargs="+", required=True)
     ap.add_argument("--steps", type=int, default=3600)
-    ap.add_argument("--rank", type=int, default=0, help="0: a full matrix per class")
     ap.add_argument("--learning-rate", type=float, default=1.51e-4)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--threads", type=int, default=2)
@@ -97,7 +87,7 @@ def main() -> None:
         run = Pretrainer(Path(tmp) / "run", args.data, cfg, init.config, torch.device("cpu"),
                          init=init, init_source=str(args.init))
     model = run.model
-    heads = ClassHeads(model.decoder.output, len(model.config.classes), args.rank, args.seed)
+    heads = ClassHeads(model.decoder.output, len(model.config.classes))
     model.decoder.output = heads
     shared_losses = model.losses
 
@@ -122,7 +112,7 @@ def main() -> None:
     recogniser = load_recogniser(None)
     records = []
     with torch.no_grad():
-        dw = heads.delta_w()
+        dw = heads.w
         ones = []
         for k in range(len(model.config.classes)):
             one = bind_class(model, k)

@@ -9,8 +9,8 @@ here each class ``c`` adds its own low-rank correction,
 started at zero (``B_c = d_c = 0``), so a model trained further with heads begins as the
 model without them. With the class fixed it is one matrix, ``W + B_c A_c``, which
 :func:`vinci_cli.model.classes.bind_class` folds into an ordinary one-class model.
-Measured (docs/pretrain.md, "Per-class output heads"): the drawer's blank-page drawings are
-recognised more often with them.
+Measured on the drawer (docs/pretrain.md, "Per-class output heads"): rank 64 did not make
+its drawings more recognisable; a full matrix a class did, by 3 points, over the size budget.
 """
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ class ClassHead(nn.Module):
         return torch.bmm(torch.bmm(h, a), b) + d.unsqueeze(1)
 
     @torch.no_grad()
-    def folded(self, weights: Tensor) -> tuple[Tensor, Tensor]:
-        """``(ΔW (O, H), Δb (O,))`` of the class mixture ``weights (C,)`` — a one-hot for one
-        class, uniform for the mean-class model — to add to the shared head."""
-        w = weights.to(self.a.dtype)
-        delta = torch.einsum("c,chr,cro->oh", w, self.a, self.b)
-        return delta, w @ self.bias
+    def folded(self, index: int | None) -> tuple[Tensor, Tensor]:
+        """``(ΔW (O, H), Δb (O,))`` to add to the shared head: class ``index``'s correction,
+        or with None the mean of the classes' (the mean-class model)."""
+        if index is not None:
+            return (self.a[index] @ self.b[index]).T, self.bias[index]
+        return torch.bmm(self.a, self.b).mean(dim=0).T, self.bias.mean(dim=0)

@@ -38,9 +38,7 @@ def bind_class(model: SketchRNN, label: int | str) -> SketchRNN:
     if not 0 <= index < len(cfg.classes):
         raise ValueError(f"class index {index} outside 0..{len(cfg.classes) - 1}")
     emb = model.class_embedding.weight[index]  # type: ignore[union-attr]
-    mix = torch.zeros(len(cfg.classes), device=emb.device)
-    mix[index] = 1.0
-    bound = _bind_embedding(model, emb, mix, cfg.classes[index])
+    bound = _bind_embedding(model, emb, index, cfg.classes[index])
     bound.latents = None if model.latents is None else model.latents.of_class(index)
     return bound
 
@@ -54,22 +52,20 @@ def bind_mean_class(model: SketchRNN) -> SketchRNN:
     if not model.config.classes:
         raise ValueError("this model has no classes to average")
     emb = model.class_embedding.weight.mean(dim=0)  # type: ignore[union-attr]
-    mix = torch.full((len(model.config.classes),), 1.0 / len(model.config.classes),
-                     device=emb.device)
-    bound = _bind_embedding(model, emb, mix, "mean of classes")
+    bound = _bind_embedding(model, emb, None, "mean of classes")
     bound.latents = None if model.latents is None else model.latents.pooled()
     return bound
 
 
-def _bind_embedding(model: SketchRNN, emb: torch.Tensor, mix: torch.Tensor,
+def _bind_embedding(model: SketchRNN, emb: torch.Tensor, index: int | None,
                     name: str) -> SketchRNN:
-    """Fold the class embedding ``emb`` and the class heads' correction for the class
-    mixture ``mix`` (one-hot, or uniform for the mean class) into an ordinary model."""
+    """Fold the class embedding ``emb`` and class ``index``'s head correction (None: the
+    mean of the classes') into an ordinary model."""
     cfg = model.config
     if cfg.layer_norm:
         raise ValueError("class binding needs a plain (not layer-norm) decoder")
     head = model.decoder.class_head
-    delta_w, delta_b = head.folded(mix) if head is not None else (0.0, 0.0)
+    delta_w, delta_b = head.folded(index) if head is not None else (0.0, 0.0)
     bound = SketchRNN(replace(cfg, classes=(), class_head_rank=0), metadata={
         **model.metadata, "name": name, "class": name,
         "class_of": model.metadata.get("name", "class-conditional model")},

@@ -256,10 +256,7 @@ def _with_heads(config: SketchRNNConfig, rank: int) -> SketchRNNConfig:
     if config.class_head_rank:
         raise InputError(f"--class-head-rank {rank}: the --init model already has class heads "
                          f"of rank {config.class_head_rank}")
-    try:
-        return replace(config, class_head_rank=rank)
-    except ValueError as exc:
-        raise InputError(f"--class-head-rank: {exc}") from None
+    return replace(config, class_head_rank=rank)
 
 
 def _build_model(config: SketchRNNConfig, seed: int) -> SketchRNN:

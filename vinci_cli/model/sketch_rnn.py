@@ -96,9 +96,9 @@ class SketchRNNConfig:
     class_head_rank: int = 0
     """Rank of each class's own correction to the MDN output layer
     (:mod:`vinci_cli.model.class_head`; used only with ``classes``); 0: the classes share
-    one head. The paper's
-    one-class models have a head each; sharing one among 24 classes was measured to cost
-    recognisable drawings (docs/pretrain.md)."""
+    one head. The paper's one-class models have a head each; the default keeps one shared
+    head because rank 64 gained nothing on the drawer and a full matrix a class is over
+    the size budget (docs/pretrain.md)."""
 
     def __post_init__(self) -> None:
         for name in ("enc_rnn_size", "dec_rnn_size", "z_size", "num_mixture", "max_seq_len"):
