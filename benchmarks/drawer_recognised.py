@@ -1,0 +1,70 @@
+"""How often the recogniser names a drawer's blank-page drawings their class, over several
+sets of samples and temperatures (docs/pretrain.md, "Stage 2").
+
+Usage::
+
+    python benchmarks/drawer_recognised.py [--drawer default runs/drawer-sharp3 ...] \\
+        [--teachers ../shared/models/sketch-rnn-js] [--temperatures 0.5] \\
+        [--sample-seeds 0 11 12] [--threads 2]
+
+For every drawer (a model name or folder; one class at a time, ``default:CLASS``, z from
+its latent bank), temperature and sample seed: 32 samples a class, judged by the embedded
+recogniser; the mean over the classes and the classes' shares. Seed 0 draws what
+``drawer_result.py``'s drawer column draws, and ``--teachers`` adds each class's teacher
+with the seeds of its teacher column, so the three sets show how much one set of 768
+drawings moves the figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vinci_cli.creativity.recogniser import load_recogniser
+from vinci_cli.model.classes import bind_class
+from vinci_cli.model.sampling import sample
+from vinci_cli.model.sketch_rnn_js import read_gen_json
+from vinci_cli.model.store import load_model
+from vinci_cli.seeding import derive_seed, torch_generator
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--drawer", nargs="*", default=["default"])
+    ap.add_argument("--teachers", type=Path, default=None)
+    ap.add_argument("--temperatures", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--sample-seeds", type=int, nargs="+", default=[0, 11, 12])
+    ap.add_argument("--samples", type=int, default=32)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    recogniser = load_recogniser(None)
+    classes = load_model("default").config.classes
+    subjects = []  # (name, one model per class, the seed stream of drawer_result.py)
+    for spec in args.drawer:
+        drawer = load_model(spec)
+        subjects.append((spec, [bind_class(drawer, k) for k in range(len(classes))], 1))
+    if args.teachers is not None:
+        subjects.append(("teachers", [read_gen_json(args.teachers / f"{c}.gen.json")
+                                      for c in classes], 2))
+    for name, models, stream in subjects:
+        for tau in args.temperatures:
+            means = []
+            for seed in args.sample_seeds:
+                shares = []
+                for k, (cls, model) in enumerate(zip(classes, models, strict=True)):
+                    sk = sample(model, args.samples, temperature=tau,
+                                generator=torch_generator(derive_seed(seed, stream, k)))
+                    shares.append(np.mean([v.label == cls and v.recognized
+                                           for v in recogniser.classify(sk)]))
+                means.append(float(np.mean(shares)))
+                print(f"{name} τ {tau} seed {seed}: {means[-1]:.1%}  "
+                      + " ".join(f"{s:.2f}" for s in shares), flush=True)
+            print(f"{name} τ {tau}: mean {np.mean(means):.1%} over {len(means)} sets", flush=True)
+
+
+if __name__ == "__main__":
+    main()
