@@ -5,14 +5,16 @@ Usage::
 
     python benchmarks/drawer_recognised.py [--drawer default runs/drawer-sharp3 ...] \\
         [--teachers ../shared/models/sketch-rnn-js] [--temperatures 0.5] \\
-        [--sample-seeds 0 11 12] [--threads 2]
+        [--sample-seeds 0 11 12] [--guidance 0 1.5] [--threads 2]
 
 For every drawer (a model name or folder; one class at a time, ``default:CLASS``, z from
 its latent bank), temperature and sample seed: 32 samples a class, judged by the embedded
 recogniser; the mean over the classes and the classes' shares. Seed 0 draws what
 ``drawer_result.py``'s drawer column draws, and ``--teachers`` adds each class's teacher
 with the seeds of its teacher column, so the three sets show how much one set of 768
-drawings moves the figure.
+drawings moves the figure. ``--guidance W ...`` samples the drawers (not the teachers) with
+class guidance ``W`` against their mean-class model (``sampling.sample(guide=)``; 0 =
+plain sampling, the same drawings as without the option).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 import torch
 
 from vinci_cli.creativity.recogniser import load_recogniser
-from vinci_cli.model.classes import bind_class
+from vinci_cli.model.classes import bind_class, bind_mean_class
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.model.store import load_model
@@ -38,25 +40,30 @@ def main() -> None:
     ap.add_argument("--temperatures", type=float, nargs="+", default=[0.5])
     ap.add_argument("--sample-seeds", type=int, nargs="+", default=[0, 11, 12])
     ap.add_argument("--samples", type=int, default=32)
+    ap.add_argument("--guidance", type=float, nargs="+", default=[0.0])
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     recogniser = load_recogniser(None)
     classes = load_model("default").config.classes
-    subjects = []  # (name, one model per class, the seed stream of drawer_result.py)
+    # (name, one model per class, the seed stream of drawer_result.py, guide, guidance)
+    subjects = []
     for spec in args.drawer:
         drawer = load_model(spec)
-        subjects.append((spec, [bind_class(drawer, k) for k in range(len(classes))], 1))
+        per_class = [bind_class(drawer, k) for k in range(len(classes))]
+        for w in args.guidance:
+            name = spec if w == 0 else f"{spec} guidance {w:g}"
+            subjects.append((name, per_class, 1, bind_mean_class(drawer) if w else None, w))
     if args.teachers is not None:
         subjects.append(("teachers", [read_gen_json(args.teachers / f"{c}.gen.json")
-                                      for c in classes], 2))
-    for name, models, stream in subjects:
+                                      for c in classes], 2, None, 0.0))
+    for name, models, stream, guide, w in subjects:
         for tau in args.temperatures:
             means = []
             for seed in args.sample_seeds:
                 shares = []
                 for k, (cls, model) in enumerate(zip(classes, models, strict=True)):
-                    sk = sample(model, args.samples, temperature=tau,
+                    sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w,
                                 generator=torch_generator(derive_seed(seed, stream, k)))
                     shares.append(np.mean([v.label == cls and v.recognized
                                            for v in recogniser.classify(sk)]))

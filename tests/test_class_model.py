@@ -8,7 +8,8 @@ import torch
 
 from vinci_cli.errors import DataFormatError
 from vinci_cli.model import lstm
-from vinci_cli.model.classes import all_classes, bind_class
+from vinci_cli.model.classes import all_classes, bind_class, bind_mean_class
+from vinci_cli.model.mixture import guide_logits, split_output
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import SketchRNN, SketchRNNConfig
@@ -319,3 +320,68 @@ def test_class_head_rank_is_checked() -> None:
         SketchRNNConfig(class_head_rank=-1)
     assert SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=8, z_size=4,
                                      class_head_rank=2)).decoder.class_head is None
+
+
+def test_guide_logits_is_the_guided_categorical() -> None:
+    g = torch.Generator().manual_seed(3)
+    y, y_free = torch.randn(4, 3 + 6 * 3, generator=g), torch.randn(4, 3 + 6 * 3, generator=g)
+    assert guide_logits(y, y_free, 3, 0.0) is y
+    w = 1.5
+    out = split_output(guide_logits(y, y_free, 3, w), 3)
+    c, u = split_output(y, 3), split_output(y_free, 3)
+    for got, pc, pu in ((out.pen_logits, c.pen_logits, u.pen_logits),
+                        (out.pi_logits, c.pi_logits, u.pi_logits)):
+        want = torch.softmax(pc, -1) ** (1 + w) / torch.softmax(pu, -1) ** w
+        assert torch.allclose(torch.softmax(got, -1), want / want.sum(-1, keepdim=True),
+                              atol=1e-6)
+    for name in ("mu_x", "mu_y", "log_sigma_x", "log_sigma_y", "rho"):
+        assert torch.equal(getattr(out, name), getattr(c, name))
+
+
+def test_guided_sampling() -> None:
+    model = tiny()
+    with torch.no_grad():  # classes far apart, so that guiding away from their mean shows
+        model.class_embedding.weight.mul_(20.0)
+    free = bind_mean_class(model)
+
+    def draw(m, **kw):
+        return sample(m, 3, max_len=15, generator=torch.Generator().manual_seed(4), **kw)
+
+    plain = draw(bind_class(model, 1))
+    assert all(np.array_equal(a, b) for a, b in
+               zip(plain, draw(bind_class(model, 1), guide=free, guidance=0.0), strict=True))
+    guided = draw(bind_class(model, 1), guide=free, guidance=3.0)
+    assert any(len(a) != len(b) or not np.array_equal(a, b)
+               for a, b in zip(plain, guided, strict=True))
+    # The class model given its labels guides as its bound class does.
+    same = draw(model, labels=1, guide=free, guidance=3.0)
+    assert all(np.allclose(a, b, atol=1e-4) for a, b in zip(guided, same, strict=True))
+    with pytest.raises(ValueError, match="guide must be a model without classes"):
+        draw(bind_class(model, 1), guide=model, guidance=1.0)
+    with pytest.raises(ValueError, match="guidance must be >= 0"):
+        draw(bind_class(model, 1), guide=free, guidance=-1.0)
+
+
+def test_draw_with_guidance(runner, tmp_path) -> None:
+    import json
+
+    from vinci_cli.cli import app
+
+    spec = _saved(tmp_path)
+    args = ["--class", "dog", "-n", "2", "--seed", "1", "--max-len", "12"]
+    for name, extra in (("guided", ["--guidance", "1.5"]), ("plain", [])):
+        res = runner.invoke(app, ["draw", "--model", spec, *args, *extra,
+                                  "-o", str(tmp_path / f"{name}.json")])
+        assert res.exit_code == 0, res.output
+    guided = json.loads((tmp_path / "guided.json").read_text())
+    assert all(r["guidance"] == 1.5 and r["word"] == "dog" for r in guided)
+    assert "guidance" not in json.loads((tmp_path / "plain.json").read_text())[0]
+    res = runner.invoke(app, ["draw", "--model", spec, "--guidance", "-1", "-o",
+                              str(tmp_path / "x.json")])
+    assert res.exit_code == 2 and "--guidance must be a number >= 0" in res.output
+    plain_model = SketchRNN(SketchRNNConfig(enc_rnn_size=8, dec_rnn_size=12, z_size=4,
+                                            num_mixture=3, max_seq_len=20))
+    plain_model.save(tmp_path / "plain-model")
+    res = runner.invoke(app, ["draw", "--model", str(tmp_path / "plain-model"), "--guidance",
+                              "1", "-o", str(tmp_path / "x.json")])
+    assert res.exit_code == 2 and "class guidance needs a class-conditional model" in res.output

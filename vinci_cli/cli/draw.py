@@ -9,6 +9,7 @@ trained agent (``--agent RUN_DIR``). Without any model the seed is drawn alone, 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -67,12 +68,14 @@ def _seed_alone(seed: SketchRecord, n: int) -> list[SketchRecord]:
 def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path | None = None,
              temperature: float | None = None, seed_value: int | None = None,
              max_len: int | None = None, trust: bool = False,
-             class_name: str | None = None) -> list[SketchRecord]:
+             class_name: str | None = None,
+             guidance: float | None = None) -> list[SketchRecord]:
     """``n`` continuations of ``seed`` (a blank page when it has no rows): by ``models``
     (round robin), an ``agent``, the embedded default model, or — without any model — the
     seed alone (a note says so on stderr). ``class_name`` picks one class of
     class-conditional models (``MODEL:CLASS``); without it they draw a random class on a
-    blank page and the best-fitting class of a seed.
+    blank page and the best-fitting class of a seed. ``guidance`` samples them with class
+    guidance (``sampling.sample(guide=)``) against their mean-class model.
 
     A progress bar on a terminal's stderr; otherwise one summary line there when done."""
     # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
@@ -86,6 +89,10 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
         raise InputError(f"--temperature must be > 0, got {temperature}")
     if max_len is not None and max_len < 1:
         raise InputError(f"--max-len must be at least 1, got {max_len}")
+    if guidance is not None and not (math.isfinite(guidance) and guidance >= 0):
+        raise InputError(f"--guidance must be a number >= 0, got {guidance}")
+    if guidance and agent is not None:
+        raise InputError("--guidance guides a drawing model, not an --agent")
     if agent is None and not models:
         if not store.default_available() and not len(seed.strokes):
             raise NotBuiltError("a blank page needs a drawing model and the embedded default "
@@ -109,7 +116,8 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
         subjects = [subj.agent_subject(str(agent))]
     else:
         t = {} if temperature is None else {"temperature": temperature}
-        subjects = [subj.parse_model_subject(m, **t) for m in models]
+        subjects = [subj.parse_model_subject(m, **t)._replace(guidance=guidance or 0.0)
+                    for m in models]
     # Response i comes from subject i mod k; each draws its share in one batch.
     share = [list(range(j, n, len(subjects))) for j in range(len(subjects))]
     out: list[SketchRecord | None] = [None] * n
@@ -135,6 +143,8 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
                                 temperature=sub.temperature)
                     if sub.candidates > 1:  # generate-and-test: kept from this many each
                         meta["best_of"] = sub.candidates
+                    if sub.guidance:
+                        meta["guidance"] = sub.guidance
                 for k, (i, d) in enumerate(zip(idx, drawn, strict=True)):
                     cls = resp.last_classes[k] if resp.last_classes else None
                     out[i] = SketchRecord(d, len(seed.strokes),
@@ -208,6 +218,14 @@ def register(app: typer.Typer) -> None:
         temperature: Annotated[
             float | None, typer.Option("--temperature", "-t", help="Sampling temperature.",
                                        show_default="0.5")
+        ] = None,
+        guidance: Annotated[
+            float | None, typer.Option("--guidance", metavar="W",
+                                       help="Class guidance of a class-conditional model: "
+                                       "each step's pen and stroke-component choice pushed "
+                                       "away from the model given no class by W "
+                                       "(docs/pretrain.md; more recognisable, less varied).",
+                                       show_default="0, plain sampling")
         ] = None,
         seed_value: Annotated[
             int | None, typer.Option("--seed", min=0,
@@ -295,5 +313,5 @@ def register(app: typer.Typer) -> None:
         if trust_run and agent is None:
             raise InputError("--trust-run goes with --agent RUN_DIR")
         records = drawings(seed, count, model or (), agent, temperature, seed_value, max_len,
-                           trust=trust_run, class_name=class_name)
+                           trust=trust_run, class_name=class_name, guidance=guidance)
         write(output, records, plot_style=plot, **style)

@@ -55,6 +55,8 @@ class Subject(NamedTuple):
     """Sampling temperature (models only)."""
     candidates: int = 1
     """Candidates drawn per response by a generate-and-test model subject (``bestK:``)."""
+    guidance: float = 0.0
+    """Class guidance weight (models only; 0 = plain sampling, ``sampling.sample``)."""
 
 
 def parse_model_subject(text: str, temperature: float = DEFAULT_TEMPERATURE) -> Subject:
@@ -138,8 +140,11 @@ class Responder:
         self.last_classes: list[str] = []
         """The classes of the last :meth:`draw` of a class-conditional model (else empty)."""
         self.search = load_reward(SEARCH_REWARD) if subject.candidates > 1 else None
+        self.guide = None
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
+            if subject.guidance:
+                self.guide = store.load_guide(subject.spec)
             self.agent = None
         elif subject.kind == "agent":
             self.agent = trainer.load_agent(subject.spec, trust=trust)
@@ -193,6 +198,8 @@ class Responder:
                     max_len=self.max_len,
                     labels=labels,
                     generator=gen,
+                    guide=self.guide,
+                    guidance=self.subject.guidance,
                 )
             ]
             if self.search is None:

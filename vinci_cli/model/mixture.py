@@ -41,6 +41,21 @@ def split_output(y: Tensor, num_mixture: int) -> MixtureParams:
 
 
 
+def guide_logits(y: Tensor, y_free: Tensor, num_mixture: int, weight: float) -> Tensor:
+    """Class guidance on the discrete choices of one step: the pen and π logits become
+    ``u + (1 + w)(c − u)`` — the categorical ``p_c^{1+w} / p_u^w``, renormalised, as
+    classifier-free guidance forms it (Ho & Salimans 2022, eq. 6) — where ``c`` are the
+    class-conditional outputs ``y`` and ``u`` those of a model given no class
+    (``y_free``). The offsets' μ, σ, ρ stay the conditional ones: guidance picks which
+    component and which pen state, not where a component puts the pen. ``w`` = 0
+    returns ``y``."""
+    if weight == 0.0:
+        return y
+    k = 3 + num_mixture  # 3 pen logits, then the M mixture weights
+    guided = y_free[..., :k] + (1.0 + weight) * (y[..., :k] - y_free[..., :k])
+    return torch.cat([guided, y[..., k:]], dim=-1)
+
+
 def temper(y: Tensor, num_mixture: int, temperature: float) -> Tensor:
     """Raw outputs whose distribution is the one sampled at ``temperature`` τ (sketch-rnn-js,
     Ha & Eck sect. 3.3): π and pen logits divided by 0.5 + 0.5τ, σx and σy scaled by √τ,

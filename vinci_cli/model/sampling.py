@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from vinci_cli.model.mixture import split_output
+from vinci_cli.model.mixture import guide_logits, split_output
 from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.sketch.strokes import (
     as_stroke3,
@@ -114,6 +114,8 @@ def sample(
     labels: Any = None,
     generator: torch.Generator | None = None,
     seed_epsilon: float = SEED_EPSILON,
+    guide: SketchRNN | None = None,
+    guidance: float = 0.0,
 ) -> list[np.ndarray]:
     """Draw ``n`` sketches at once (one decoder step for the whole batch per time step).
 
@@ -129,7 +131,11 @@ def sample(
     ``generator`` is a CPU ``torch.Generator``: all noise of sketch ``b`` is drawn as row
     ``b`` of one uniform block, so sketch 0 of a batch equals a batch of one with the same
     seed, on any device. The decoder reads each seed RDP-simplified by ``seed_epsilon``
-    pixels (:data:`SEED_EPSILON`; 0: as drawn). Returns float32 stroke-3 arrays in pixels.
+    pixels (:data:`SEED_EPSILON`; 0: as drawn). ``guide``, a model of the same shape given
+    no class (``classes.bind_mean_class`` of the class model), is stepped beside ``model``
+    on the same rows and the same z, and each step's pen and π logits are pushed away
+    from its own by ``guidance`` w (:func:`~vinci_cli.model.mixture.guide_logits`; w = 0
+    or no guide: plain sampling). Returns float32 stroke-3 arrays in pixels.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
@@ -139,6 +145,16 @@ def sample(
     max_len = cfg.max_seq_len if max_len is None else int(max_len)
     if max_len < 1:
         raise ValueError(f"max_len must be >= 1, got {max_len}")
+    if guide is not None:
+        g = guide.config
+        if g.classes or (g.z_size, g.num_mixture) != (cfg.z_size, cfg.num_mixture) \
+                or g.conditional != cfg.conditional:
+            raise ValueError("the guide must be a model without classes of the same z size "
+                             "and mixtures as the model (classes.bind_mean_class)")
+        if guide.device != model.device:
+            raise ValueError(f"the guide is on {guide.device}, the model on {model.device}")
+    if not (math.isfinite(guidance) and guidance >= 0):
+        raise ValueError(f"guidance must be >= 0, got {guidance}")
     seeds = _as_seed_list(seed_strokes, n)
     views = [decoder_view(sd, seed_epsilon) for sd in seeds]
     device = model.device
@@ -175,6 +191,7 @@ def sample(
             if tuple(zt.shape) != (n, cfg.z_size):
                 raise ValueError(f"z must have shape ({cfg.z_size},) or ({n}, {cfg.z_size})")
     lab_dev = None if lab is None else lab.to(device)
+    z_free = zt  # the guide's conditioning: z alone
     if lab_dev is not None:
         zt = model.condition(zt, lab_dev)
     step_noise = noise[:, : 4 * max_len].view(n, max_len, 4)
@@ -190,8 +207,12 @@ def sample(
 
     was_training = model.training
     model.eval()
+    guide_training = guide is not None and guide.training
+    if guide is not None:
+        guide.eval()
     try:
         state = model.initial_state(zt, n)
+        free_state = None if guide is None else guide.initial_state(z_free, n)
         x = torch.zeros(n, 5, device=device)
         x[:, 2] = 1.0
         done = torch.zeros(n, dtype=torch.bool, device=device)
@@ -201,6 +222,9 @@ def sample(
         keep: list[Tensor] = []
         for t in range(longest + max_len):
             y, state = model.step_raw(x, state, zt, labels=lab_dev)
+            if guide is not None:
+                y_free, free_state = guide.step_raw(x, free_state, z_free)
+                y = guide_logits(y, y_free, cfg.num_mixture, guidance)
             k = (t - seed_len).clamp(0, max_len - 1)
             offsets, pen = _sample_rows(
                 y, step_noise[rows, k], cfg.num_mixture, temperature, greedy
@@ -223,6 +247,8 @@ def sample(
                 x = new
     finally:
         model.train(was_training)
+        if guide is not None:
+            guide.train(guide_training)
 
     all_rows = torch.stack(drawn, dim=1).cpu().numpy()
     all_keep = torch.stack(keep, dim=1).cpu().numpy()

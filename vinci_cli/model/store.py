@@ -26,7 +26,7 @@ import platformdirs
 
 from vinci_cli import folders
 from vinci_cli.errors import InputError, ModelNotFoundError, NotBuiltError, VinciError
-from vinci_cli.model.classes import bind_class
+from vinci_cli.model.classes import bind_class, bind_mean_class
 from vinci_cli.model.sketch_rnn import CONFIG_FILE, WEIGHTS_FILE, SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json, write_gen_json
 
@@ -151,6 +151,23 @@ def load_model(spec: str | os.PathLike[str], device: Any = "cpu") -> SketchRNN:
         f"model {text!r}: no such store entry, model directory or .gen.json file{known} "
         "(import one with `vinci models import FILE.gen.json` or `vinci models pull NAME`)"
     )
+
+
+def load_guide(spec: str | os.PathLike[str], device: Any = "cpu") -> SketchRNN:
+    """The model given no class that class guidance (``sampling.sample(guide=)``) pushes
+    ``spec``'s drawings away from: the mean-class model of ``spec``'s class-conditional
+    model (``default`` and ``default:sheep`` alike). A model without classes has none."""
+    text = os.fspath(spec)
+    model = load_model(text, device)
+    if not model.config.classes:
+        head, sep, _ = text.rpartition(":")
+        parent = load_model(head, device) if sep and head and text != DEFAULT_NAME \
+            and not Path(text).expanduser().exists() else model
+        if not parent.config.classes:
+            raise InputError(f"model {text!r} has no classes: class guidance needs a "
+                             "class-conditional model (such as default)")
+        model = parent
+    return bind_mean_class(model)
 
 
 def _info(name: str, path: Path, model: SketchRNN | None = None) -> ModelInfo:
