@@ -144,7 +144,7 @@ class Responder:
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
             if subject.guidance:
-                self.guide = store.load_guide(subject.spec)
+                self.guide = store.load_guide(subject.spec, self.model)
             self.agent = None
         elif subject.kind == "agent":
             self.agent = trainer.load_agent(subject.spec, trust=trust)

@@ -155,6 +155,8 @@ def sample(
             raise ValueError(f"the guide is on {guide.device}, the model on {model.device}")
     if not (math.isfinite(guidance) and guidance >= 0):
         raise ValueError(f"guidance must be >= 0, got {guidance}")
+    if guidance == 0:
+        guide = None  # plain sampling: no second decoder to step
     seeds = _as_seed_list(seed_strokes, n)
     views = [decoder_view(sd, seed_epsilon) for sd in seeds]
     device = model.device

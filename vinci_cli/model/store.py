@@ -153,20 +153,20 @@ def load_model(spec: str | os.PathLike[str], device: Any = "cpu") -> SketchRNN:
     )
 
 
-def load_guide(spec: str | os.PathLike[str], device: Any = "cpu") -> SketchRNN:
+def load_guide(spec: str | os.PathLike[str], model: SketchRNN, device: Any = "cpu") -> SketchRNN:
     """The model given no class that class guidance (``sampling.sample(guide=)``) pushes
     ``spec``'s drawings away from: the mean-class model of ``spec``'s class-conditional
-    model (``default`` and ``default:sheep`` alike). A model without classes has none."""
+    model (``default`` and ``default:sheep`` alike). ``model`` is ``spec`` already loaded;
+    only a one-class spec (``MODEL:CLASS``) loads its class model again. A model without
+    classes has none."""
     text = os.fspath(spec)
-    model = load_model(text, device)
     if not model.config.classes:
         head, sep, _ = text.rpartition(":")
-        parent = load_model(head, device) if sep and head and text != DEFAULT_NAME \
-            and not Path(text).expanduser().exists() else model
-        if not parent.config.classes:
+        if sep and head and not Path(text).expanduser().exists():
+            model = load_model(head, device)
+        if not model.config.classes:
             raise InputError(f"model {text!r} has no classes: class guidance needs a "
                              "class-conditional model (such as default)")
-        model = parent
     return bind_mean_class(model)
 
 
