@@ -15,11 +15,19 @@ with the seeds of its teacher column, so the three sets show how much one set of
 drawings moves the figure. ``--guidance W ...`` samples the drawers (not the teachers) with
 class guidance ``W`` against their mean-class model (``sampling.sample(guide=)``; 0 =
 plain sampling, the same drawings as without the option).
+
+With ``--teachers``, each drawer's per-class counts are pooled over the sample sets and set
+against the teacher's: the classes whose pooled share is at least the teacher's, and the
+classes where the drawer is below its teacher by more than chance would give (one-sided
+Fisher exact test, p < 0.05) — 32 samples a class are few, so a class can fall short of
+its teacher by a sample or two when both draw alike (a second set of the teachers' own
+samples reaches the first set's share in only 14 of 24 classes, docs/pretrain.md).
 """
 
 from __future__ import annotations
 
 import argparse
+from math import comb
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +39,15 @@ from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.model.store import load_model
 from vinci_cli.seeding import derive_seed, torch_generator
+
+
+def fisher_less(a: int, n_a: int, b: int, n_b: int) -> float:
+    """One-sided Fisher exact p-value that a share ``a / n_a`` this low or lower would come
+    from the same rate as ``b / n_b``: P(X <= a), X hypergeometric (``a + b`` successes
+    among ``n_a + n_b`` draws, ``n_a`` of them the first group's)."""
+    k, n = a + b, n_a + n_b
+    return sum(comb(k, x) * comb(n - k, n_a - x) for x in range(max(0, k - n_b), a + 1)) \
+        / comb(n, n_a)
 
 
 def main() -> None:
@@ -57,20 +74,36 @@ def main() -> None:
     if args.teachers is not None:
         subjects.append(("teachers", [read_gen_json(args.teachers / f"{c}.gen.json")
                                       for c in classes], 2, None, 0.0))
+    counts: dict[tuple[str, float], np.ndarray] = {}  # recognised, summed over the sets
     for name, models, stream, guide, w in subjects:
         for tau in args.temperatures:
-            means = []
+            means, total = [], np.zeros(len(classes), dtype=int)
             for seed in args.sample_seeds:
-                shares = []
+                hits = []
                 for k, (cls, model) in enumerate(zip(classes, models, strict=True)):
                     sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w,
                                 generator=torch_generator(derive_seed(seed, stream, k)))
-                    shares.append(np.mean([v.label == cls and v.recognized
-                                           for v in recogniser.classify(sk)]))
+                    hits.append(sum(v.label == cls and v.recognized
+                                    for v in recogniser.classify(sk)))
+                total += hits
+                shares = np.asarray(hits) / args.samples
                 means.append(float(np.mean(shares)))
                 print(f"{name} τ {tau} seed {seed}: {means[-1]:.1%}  "
                       + " ".join(f"{s:.2f}" for s in shares), flush=True)
+            counts[name, tau] = total
             print(f"{name} τ {tau}: mean {np.mean(means):.1%} over {len(means)} sets", flush=True)
+    n = args.samples * len(args.sample_seeds)
+    for (name, tau), got in counts.items():
+        if name == "teachers" or ("teachers", tau) not in counts:
+            continue
+        ref = counts["teachers", tau]
+        below = [f"{c} {g}/{r} (p {fisher_less(int(g), n, int(r), n):.3f})"
+                 for c, g, r in zip(classes, got, ref, strict=True)
+                 if fisher_less(int(g), n, int(r), n) < 0.05]
+        print(f"{name} τ {tau}, pooled over {len(args.sample_seeds)} sets ({n} a class): at "
+              f"least the teacher's share in {int((got >= ref).sum())} of {len(classes)} "
+              f"classes; below it by more than chance (one-sided Fisher p < 0.05) in "
+              f"{len(below)}" + (": " + ", ".join(below) if below else ""), flush=True)
 
 
 if __name__ == "__main__":

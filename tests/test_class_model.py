@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
 from vinci_cli.errors import DataFormatError
 from vinci_cli.model import lstm
 from vinci_cli.model.classes import all_classes, bind_class, bind_mean_class
@@ -369,13 +370,20 @@ def test_draw_with_guidance(runner, tmp_path) -> None:
 
     spec = _saved(tmp_path)
     args = ["--class", "dog", "-n", "2", "--seed", "1", "--max-len", "12"]
-    for name, extra in (("guided", ["--guidance", "1.5"]), ("plain", [])):
+    runs = (("guided", ["--guidance", "1.5"]), ("default", []), ("plain", ["--guidance", "0"]),
+            ("explicit", ["--guidance", str(DEFAULT_GUIDANCE)]))
+    for name, extra in runs:
         res = runner.invoke(app, ["draw", "--model", spec, *args, *extra,
                                   "-o", str(tmp_path / f"{name}.json")])
         assert res.exit_code == 0, res.output
-    guided = json.loads((tmp_path / "guided.json").read_text())
-    assert all(r["guidance"] == 1.5 and r["word"] == "dog" for r in guided)
-    assert "guidance" not in json.loads((tmp_path / "plain.json").read_text())[0]
+    got = {name: json.loads((tmp_path / f"{name}.json").read_text()) for name, _ in runs}
+    assert all(r["guidance"] == 1.5 and r["word"] == "dog" for r in got["guided"])
+    # Without --guidance a model with classes is guided by DEFAULT_GUIDANCE: the same
+    # drawings as asking for it; --guidance 0 is plain sampling.
+    assert DEFAULT_GUIDANCE > 0
+    assert all(r["guidance"] == DEFAULT_GUIDANCE for r in got["default"])
+    assert [r["strokes"] for r in got["default"]] == [r["strokes"] for r in got["explicit"]]
+    assert "guidance" not in got["plain"][0]
     res = runner.invoke(app, ["draw", "--model", spec, "--guidance", "-1", "-o",
                               str(tmp_path / "x.json")])
     assert res.exit_code == 2 and "--guidance must be a number >= 0" in res.output
@@ -385,3 +393,8 @@ def test_draw_with_guidance(runner, tmp_path) -> None:
     res = runner.invoke(app, ["draw", "--model", str(tmp_path / "plain-model"), "--guidance",
                               "1", "-o", str(tmp_path / "x.json")])
     assert res.exit_code == 2 and "class guidance needs a class-conditional model" in res.output
+    # ... but without --guidance a model without classes samples plainly, no error.
+    res = runner.invoke(app, ["draw", "--model", str(tmp_path / "plain-model"), "-n", "2",
+                              "--max-len", "5", "--seed", "0", "-o", str(tmp_path / "p.json")])
+    assert res.exit_code == 0, res.output
+    assert "guidance" not in json.loads((tmp_path / "p.json").read_text())[0]

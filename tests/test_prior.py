@@ -117,7 +117,7 @@ def test_drawer_encoder_env_passes_check_env():
     env = SketchEnv(reward="pixels", encoder="drawer", max_strokes=5)
     check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=1)
-    assert obs.shape == (384 + 5,) and "class" in info
+    assert obs.shape == (load_model("default").config.dec_rnn_size + 5,) and "class" in info
 
 
 def test_head_actor_starts_as_the_drawers_greedy_stroke(drawer):
@@ -128,7 +128,8 @@ def test_head_actor_starts_as_the_drawers_greedy_stroke(drawer):
 
     env = SketchEnv(reward="pixels", encoder="drawer", max_strokes=5, max_offset=40.0)
     obs, info = env.reset(seed=2)
-    agent = DDPGAgent(obs.shape[0], DDPGConfig(actor="head", dec_rnn_size=384,
+    agent = DDPGAgent(obs.shape[0], DDPGConfig(actor="head",
+                                               dec_rnn_size=drawer.config.dec_rnn_size,
                                                anchor_weight=1.0), seed=0)
     agent.init_actor_from(drawer, 40.0)
     action = agent.act(obs)
@@ -153,4 +154,4 @@ def test_head_actor_needs_a_decoder_state_observation():
     from vinci_cli.rl.ddpg import DDPGAgent, DDPGConfig
 
     with pytest.raises(InputError, match="encoder='drawer'"):
-        DDPGAgent(64 + 5, DDPGConfig(actor="head", dec_rnn_size=384), seed=0)
+        DDPGAgent(64 + 5, DDPGConfig(actor="head", dec_rnn_size=32), seed=0)

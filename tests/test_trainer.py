@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from vinci_cli.errors import InputError, PluginError
+from vinci_cli.model.store import load_model
 from vinci_cli.rl.config import RunConfig, TrainConfig, file_layer, flag_layer, resolve
 from vinci_cli.rl.ddpg import DDPGConfig
 from vinci_cli.rl.env import SketchEnvConfig
@@ -400,7 +401,8 @@ def test_anchored_drawer_agent_resumes_exactly(tmp_path: Path) -> None:
     cfg = RunConfig(
         env=SketchEnvConfig(reward="pixels", max_strokes=6, encoder="drawer", max_offset=40.0,
                             prior_weight=0.05),
-        ddpg=DDPGConfig(actor="head", dec_rnn_size=384, num_mixture=20, anchor_weight=3.0,
+        ddpg=DDPGConfig(actor="head", dec_rnn_size=load_model("default").config.dec_rnn_size,
+                        num_mixture=20, anchor_weight=3.0,
                         offset_l2=0.0),
         train=TrainConfig(episodes=4, seed=2, device="cpu", threads=1, checkpoint_every=10,
                           batch_size=8, learning_starts=8, eval_every=2, actor_init="default",

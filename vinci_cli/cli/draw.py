@@ -75,7 +75,9 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     seed alone (a note says so on stderr). ``class_name`` picks one class of
     class-conditional models (``MODEL:CLASS``); without it they draw a random class on a
     blank page and the best-fitting class of a seed. ``guidance`` samples them with class
-    guidance (``sampling.sample(guide=)``) against their mean-class model.
+    guidance (``sampling.sample(guide=)``) against their mean-class model; ``None`` is
+    :data:`~vinci_cli.creativity.subjects.DEFAULT_GUIDANCE` for a model with classes, 0 for
+    one without (0 turns it off).
 
     A progress bar on a terminal's stderr; otherwise one summary line there when done."""
     # Function-local: these pull in torch (seconds), which `vinci --help` never needs.
@@ -116,7 +118,8 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
         subjects = [subj.agent_subject(str(agent))]
     else:
         t = {} if temperature is None else {"temperature": temperature}
-        subjects = [subj.parse_model_subject(m, **t)._replace(guidance=guidance or 0.0)
+        # guidance None: the subject's default (DEFAULT_GUIDANCE where the model has classes).
+        subjects = [subj.parse_model_subject(m, **t)._replace(guidance=guidance)
                     for m in models]
     # Response i comes from subject i mod k; each draws its share in one batch.
     share = [list(range(j, n, len(subjects))) for j in range(len(subjects))]
@@ -224,8 +227,10 @@ def register(app: typer.Typer) -> None:
                                        help="Class guidance of a class-conditional model: "
                                        "each step's pen and stroke-component choice pushed "
                                        "away from the model given no class by W "
-                                       "(docs/pretrain.md; more recognisable, less varied).",
-                                       show_default="0, plain sampling")
+                                       "(docs/pretrain.md; more recognisable, less varied; "
+                                       "0 = plain sampling).",
+                                       show_default="1 for a model with classes, such as "
+                                       "the default; 0 without")
         ] = None,
         seed_value: Annotated[
             int | None, typer.Option("--seed", min=0,

@@ -32,6 +32,12 @@ from vinci_cli.sketch.strokes import as_stroke3
 
 DEFAULT_TEMPERATURE = 0.5
 """Sampling temperature of a model subject given without ``@T``."""
+DEFAULT_GUIDANCE = 1.0
+"""Class guidance of a subject whose ``guidance`` is ``None`` (``vinci draw`` without
+``--guidance``) when its model has classes: the embedded drawer's blank-page drawings are
+recognised as their class most often at w 1 (docs/pretrain.md, "Class guidance"). The
+battery, the creativity rewards and the agents keep w 0 (plain sampling, ``Subject``'s
+default), the baselines their figures were measured against."""
 SEARCH_REWARD = "creative"
 """The reward a ``bestK:`` subject tests its candidates with (recognisable and novel, judged
 by the embedded recogniser; docs/creativity.md)."""
@@ -55,8 +61,9 @@ class Subject(NamedTuple):
     """Sampling temperature (models only)."""
     candidates: int = 1
     """Candidates drawn per response by a generate-and-test model subject (``bestK:``)."""
-    guidance: float = 0.0
-    """Class guidance weight (models only; 0 = plain sampling, ``sampling.sample``)."""
+    guidance: float | None = 0.0
+    """Class guidance weight (models only; 0 = plain sampling, ``sampling.sample``; ``None``
+    = :data:`DEFAULT_GUIDANCE` for a class-conditional model, 0 for one without classes)."""
 
 
 def parse_model_subject(text: str, temperature: float = DEFAULT_TEMPERATURE) -> Subject:
@@ -143,7 +150,14 @@ class Responder:
         self.guide = None
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
-            if subject.guidance:
+            if subject.guidance is None:
+                try:
+                    self.guide = store.load_guide(subject.spec, self.model)
+                    w = DEFAULT_GUIDANCE
+                except InputError:  # no classes: nothing to guide against
+                    w = 0.0
+                self.subject = subject = subject._replace(guidance=w)
+            elif subject.guidance:
                 self.guide = store.load_guide(subject.spec, self.model)
             self.agent = None
         elif subject.kind == "agent":
