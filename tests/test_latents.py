@@ -90,9 +90,11 @@ def test_sampling_decodes_a_code_of_the_drawings_class(monkeypatch: pytest.Monke
         assert int(row[0]) // 10 == k and row[1:].abs().sum() == 0
     b = sample(model, 8, labels=labels, generator=torch_generator(3))
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    # row 0 of a batch is a batch of one with the same seed (per-row noise, as before)
+    # row 0 of a batch is a batch of one with the same seed (per-row noise, as before);
+    # equal up to float rounding: BLAS may sum a batch of one in another order (seen on
+    # one CPU: the last bit of an offset)
     one = sample(model, 1, labels=[2], generator=torch_generator(3))
-    assert np.array_equal(one[0], a[0])
+    assert one[0].shape == a[0].shape and np.allclose(one[0], a[0], rtol=0, atol=1e-5)
     model.latents = None
     prior = sample(model, 8, labels=labels, generator=torch_generator(3))
     assert not all(np.array_equal(x, y) for x, y in zip(a, prior, strict=True))
