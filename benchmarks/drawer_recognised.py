@@ -97,9 +97,9 @@ def main() -> None:
         if name == "teachers" or ("teachers", tau) not in counts:
             continue
         ref = counts["teachers", tau]
-        below = [f"{c} {g}/{r} (p {fisher_less(int(g), n, int(r), n):.3f})"
-                 for c, g, r in zip(classes, got, ref, strict=True)
-                 if fisher_less(int(g), n, int(r), n) < 0.05]
+        p = [fisher_less(int(g), n, int(r), n) for g, r in zip(got, ref, strict=True)]
+        below = [f"{c} {g}/{r} (p {pc:.3f})"
+                 for c, g, r, pc in zip(classes, got, ref, p, strict=True) if pc < 0.05]
         print(f"{name} τ {tau}, pooled over {len(args.sample_seeds)} sets ({n} a class): at "
               f"least the teacher's share in {int((got >= ref).sum())} of {len(classes)} "
               f"classes; below it by more than chance (one-sided Fisher p < 0.05) in "
