@@ -286,8 +286,8 @@ class Creative:
     preset: ClassVar[dict[str, dict[str, Any]]] = {
         "env": {"encoder": "drawer", "prior_weight": 0.05, "max_offset": 40.0,
                 "max_strokes": 40, "reward_mode": "delta"},
-        "ddpg": {"actor": "head", "dec_rnn_size": 384, "num_mixture": 20,
-                 "anchor_weight": 3.0, "offset_l2": 0.0, "noise_offset_sigma": 0.05},
+        "ddpg": {"actor": "head", "anchor_weight": 3.0, "offset_l2": 0.0,
+                 "noise_offset_sigma": 0.05},
         "train": {"actor_init": "default", "seed_shapes": battery_starts()},
     }
     description = (
