@@ -5,16 +5,17 @@ Usage::
 
     python benchmarks/drawer_recognised.py [--drawer default runs/drawer-sharp3 ...] \\
         [--teachers ../shared/models/sketch-rnn-js] [--temperatures 0.5] \\
-        [--sample-seeds 0 11 12] [--guidance 0 1.5] [--threads 2]
+        [--sample-seeds 0 11 12] [--guidance 0 1.5] [--recogniser DIR] [--threads 2]
 
 For every drawer (a model name or folder; one class at a time, ``default:CLASS``, z from
 its latent bank), temperature and sample seed: 32 samples a class, judged by the embedded
-recogniser; the mean over the classes and the classes' shares. Seed 0 draws what
-``drawer_result.py``'s drawer column draws, and ``--teachers`` adds each class's teacher
-with the seeds of its teacher column, so the three sets show how much one set of 768
-drawings moves the figure. ``--guidance W ...`` samples the drawers (not the teachers) with
-class guidance ``W`` against their mean-class model (``sampling.sample(guide=)``; 0 =
-plain sampling, the same drawings as without the option).
+recogniser (or ``--recogniser DIR``, a trained one not yet embedded); the mean over the
+classes and the classes' shares. Seed 0 draws what ``drawer_result.py``'s drawer column
+draws, and ``--teachers`` adds each class's teacher with the seeds of its teacher column,
+so the three sets show how much one set of 768 drawings moves the figure. ``--guidance W
+...`` samples the drawers (not the teachers) with class guidance ``W`` against their
+mean-class model (``sampling.sample(guide=)``; 0 = plain sampling, the same drawings as
+without the option).
 
 With ``--teachers``, each drawer's per-class counts are pooled over the sample sets and set
 against the teacher's: the classes whose pooled share is at least the teacher's, and the
@@ -58,10 +59,11 @@ def main() -> None:
     ap.add_argument("--sample-seeds", type=int, nargs="+", default=[0, 11, 12])
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--guidance", type=float, nargs="+", default=[0.0])
+    ap.add_argument("--recogniser", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    recogniser = load_recogniser(None)
+    recogniser = load_recogniser(args.recogniser)
     classes = load_model("default").config.classes
     # (name, one model per class, the seed stream of drawer_result.py, guide, guidance)
     subjects = []
