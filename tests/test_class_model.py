@@ -98,6 +98,26 @@ def test_bound_models_sample_and_score() -> None:
     assert nll.shape == (3, 3) and np.isfinite(nll).all()
 
 
+def test_a_class_models_bank_shares_its_matrices_and_scores_alike() -> None:
+    from vinci_cli.model.scoring import IncrementalScorer, ScoringBank
+
+    bound = all_classes(tiny())
+    sketches = sample(bound[1], 4, generator=torch.Generator().manual_seed(2), max_len=15)
+    shared, stacked = ScoringBank(bound), ScoringBank(bound, share_matrices=False, max_stack=2)
+    assert len(shared.groups) == 1 and shared.groups[0].w.shape[0] == 1
+    assert len(stacked.groups) == 2
+    np.testing.assert_allclose(shared.nll(sketches), stacked.nll(sketches), rtol=1e-12)
+    # models that differ in their matrices are never shared
+    other = tiny(classes=("cat", "dog", "pig"))
+    other.decoder.cell.weight_hh.data.mul_(0.5)
+    mixed = ScoringBank([bound[0], bind_class(other, 0)])
+    assert [g.w.shape[0] for g in mixed.groups] == [2]
+    # the row-by-row scorer reads the shared group the same way
+    inc, first = IncrementalScorer(bound, dtype=torch.float64), sketches[0]
+    total = sum(inc.score(row)[:, 0] for row in first) + inc.end_nll()[:, 0]
+    np.testing.assert_allclose(total / (len(first) + 1), shared.nll([first])[:, 0], rtol=1e-9)
+
+
 def test_class_config_round_trips(tmp_path) -> None:
     model = tiny()
     model.save(tmp_path / "m")

@@ -22,12 +22,14 @@ from vinci_cli.sketch.strokes import as_stroke3, check_finite
 
 
 class _Group(NamedTuple):
-    """Models of one shape stacked for batched matmuls (index = position in the bank)."""
+    """Models of one shape stacked for batched matmuls (index = position in the bank).
+    ``w`` and ``w_out`` have one slice shared by all G models when their matrices are equal
+    (the classes of one class-conditional model differ only in biases and start state)."""
 
     index: list[int]
-    w: Tensor  # (G, 5 + H, 4H): pen-5 input rows then recurrent rows
+    w: Tensor  # (G or 1, 5 + H, 4H): pen-5 input rows then recurrent rows
     b: Tensor  # (G, 1, 4H)
-    w_out: Tensor  # (G, H, 3 + 6M)
+    w_out: Tensor  # (G or 1, H, 3 + 6M)
     b_out: Tensor  # (G, 1, 3 + 6M)
     h0: Tensor  # (G, 1, H)
     c0: Tensor  # (G, 1, H)
@@ -42,7 +44,29 @@ def _group_key(model: SketchRNN) -> tuple:
     return (c.dec_rnn_size, c.num_mixture, c.layer_norm, c.forget_bias, str(model.device))
 
 
-def _build_group(models: list[SketchRNN], index: list[int], dtype: torch.dtype) -> _Group:
+def _affine(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
+    """``b + x @ w`` for ``x`` (G, B, in): one GEMM over all G·B rows when ``w`` is shared
+    (its weights read once a step, not G times: the 24 classes of the 512-unit default
+    score one drawing 3-4x faster this way, docs/benchmarks.md), else G batched ones."""
+    if w.shape[0] == 1 and x.shape[0] > 1:
+        return torch.matmul(x, w[0]) + b
+    return torch.baddbmm(b, x, w)
+
+
+def _shared_matrices(models: list[SketchRNN]) -> bool:
+    """True when every model has the first one's decoder matrices (pen input rows,
+    recurrent and output weights): they can be stored once."""
+    first = models[0].decoder
+    return all(
+        torch.equal(m.decoder.cell.weight_ih[:5], first.cell.weight_ih[:5])
+        and torch.equal(m.decoder.cell.weight_hh, first.cell.weight_hh)
+        and torch.equal(m.decoder.output.weight, first.output.weight)
+        for m in models[1:]
+    )
+
+
+def _build_group(models: list[SketchRNN], index: list[int], dtype: torch.dtype,
+                 shared: bool = False) -> _Group:
     ws, bs, wos, bos, h0s, c0s, lns = [], [], [], [], [], [], []
     for m in models:
         if m.decoder.class_head is not None:
@@ -71,11 +95,12 @@ def _build_group(models: list[SketchRNN], index: list[int], dtype: torch.dtype) 
     def cast(t: Tensor) -> Tensor:
         return t.detach().to(dtype)
 
+    keep = 1 if shared else len(models)
     return _Group(
         index=index,
-        w=cast(torch.stack(ws)),
+        w=cast(torch.stack(ws[:keep])),
         b=cast(torch.stack(bs)[:, None]),
-        w_out=cast(torch.stack(wos)),
+        w_out=cast(torch.stack(wos[:keep])),
         b_out=cast(torch.stack(bos)[:, None]),
         h0=cast(torch.stack(h0s)[:, None]),
         c0=cast(torch.stack(c0s)[:, None]),
@@ -102,7 +127,10 @@ class ScoringBank:
     Build it once for repeated scoring (the classifier's model bank); :func:`sketch_nll`
     builds one per call. Conditional models are scored as decoders at the prior mean z = 0.
     ``dtype`` float64 (default) keeps the score exact to ~1e-9; float32 is 1.6–2.3× faster
-    and agrees to ~3e-5 relative (LSTM round-off over long sketches).
+    and agrees to ~3e-5 relative (LSTM round-off over long sketches). Models whose decoder
+    matrices are equal (the classes of one class-conditional model, :func:`all_classes`)
+    share one copy and run as one GEMM a step (``share_matrices=False``: stacked like any
+    others, for comparison).
     """
 
     def __init__(
@@ -111,6 +139,7 @@ class ScoringBank:
         batch_size: int = 64,
         dtype: torch.dtype = torch.float64,
         max_stack: int = 4,
+        share_matrices: bool = True,
     ) -> None:
         self.models: list[SketchRNN] = [models] if isinstance(models, SketchRNN) else list(models)
         if not self.models:
@@ -122,15 +151,20 @@ class ScoringBank:
         groups: dict[tuple, list[int]] = {}
         for i, m in enumerate(self.models):
             groups.setdefault(_group_key(m), []).append(i)
-        # Stacks of a few models: their weights stay in cache over the time loop, which
-        # measured faster than one stack of all (docs/benchmarks.md).
-        chunks = [
-            idx[k : k + max_stack] for idx in groups.values() for k in range(0, len(idx), max_stack)
-        ]
         with torch.no_grad():
-            self.groups = [
-                _build_group([self.models[i] for i in idx], idx, dtype) for idx in chunks
-            ]
+            self.groups = []
+            for idx in groups.values():
+                members = [self.models[i] for i in idx]
+                if share_matrices and len(idx) > 1 and _shared_matrices(members):
+                    # one matrix for all: a single GEMM a step, however many models
+                    self.groups.append(_build_group(members, idx, dtype, shared=True))
+                    continue
+                # Stacks of a few models: their weights stay in cache over the time loop,
+                # which measured faster than one stack of all (docs/benchmarks.md).
+                for k in range(0, len(idx), max_stack):
+                    chunk = idx[k : k + max_stack]
+                    self.groups.append(
+                        _build_group([self.models[i] for i in chunk], chunk, dtype))
 
     def __len__(self) -> int:
         return len(self.models)
@@ -165,7 +199,7 @@ class ScoringBank:
         xy_t = torch.from_numpy(xy).to(device, g.w.dtype)
         pen_t = torch.from_numpy(pen).to(device)
         len_t = torch.from_numpy(lengths).to(device)
-        groups = g.w.shape[0]
+        groups = len(g.index)
         hidden = g.h0.shape[-1]
         h = g.h0.expand(groups, batch, hidden).contiguous()
         c = g.c0.expand(groups, batch, hidden).contiguous()
@@ -173,9 +207,9 @@ class ScoringBank:
         x[..., 2] = 1.0
         total = torch.zeros(groups, batch, dtype=torch.float64, device=device)
         for t in range(steps):
-            gates = torch.baddbmm(g.b, torch.cat([x, h], dim=-1), g.w)
+            gates = _affine(g.b, torch.cat([x, h], dim=-1), g.w)
             h, c = lstm_update(gates, c, g.forget_bias, g.ln)
-            y = torch.baddbmm(g.b_out, h, g.w_out)
+            y = _affine(g.b_out, h, g.w_out)
             dx = xy_t[None, :, t, 0] / g.scale
             dy = xy_t[None, :, t, 1] / g.scale
             off, pen_nll = _step_nll(y, dx, dy, pen_t[None, :, t], g.num_mixture)
@@ -237,12 +271,12 @@ class IncrementalScorer:
     def reset(self, index: Any = None) -> None:
         """Start new sketches: all of them, or the batch items in ``index``."""
         if index is None:
-            self._h = [g.h0.expand(g.w.shape[0], self.batch, -1).clone() for g in self.bank.groups]
-            self._c = [g.c0.expand(g.w.shape[0], self.batch, -1).clone() for g in self.bank.groups]
+            self._h = [g.h0.expand(len(g.index), self.batch, -1).clone() for g in self.bank.groups]
+            self._c = [g.c0.expand(len(g.index), self.batch, -1).clone() for g in self.bank.groups]
             self._y = [None] * len(self.bank.groups)
             self._x = []
             for k, g in enumerate(self.bank.groups):
-                x = torch.zeros(g.w.shape[0], self.batch, 5, device=g.w.device, dtype=g.w.dtype)
+                x = torch.zeros(len(g.index), self.batch, 5, device=g.w.device, dtype=g.w.dtype)
                 x[..., 2] = 1.0
                 self._x.append(x)
                 self._advance(k)
@@ -255,16 +289,16 @@ class IncrementalScorer:
                 [0.0, 0.0, 1.0, 0.0, 0.0], device=g.w.device, dtype=g.w.dtype
             )
             h, c = self._h[k][:, idx], self._c[k][:, idx]
-            gates = torch.baddbmm(g.b, torch.cat([self._x[k][:, idx], h], dim=-1), g.w)
+            gates = _affine(g.b, torch.cat([self._x[k][:, idx], h], dim=-1), g.w)
             h, c = lstm_update(gates, c, g.forget_bias, g.ln)
             self._h[k][:, idx], self._c[k][:, idx] = h, c
-            self._y[k][:, idx] = torch.baddbmm(g.b_out, h, g.w_out)
+            self._y[k][:, idx] = _affine(g.b_out, h, g.w_out)
 
     def _advance(self, k: int) -> None:
         g = self.bank.groups[k]
-        gates = torch.baddbmm(g.b, torch.cat([self._x[k], self._h[k]], dim=-1), g.w)
+        gates = _affine(g.b, torch.cat([self._x[k], self._h[k]], dim=-1), g.w)
         self._h[k], self._c[k] = lstm_update(gates, self._c[k], g.forget_bias, g.ln)
-        self._y[k] = torch.baddbmm(g.b_out, self._h[k], g.w_out)
+        self._y[k] = _affine(g.b_out, self._h[k], g.w_out)
 
     @torch.no_grad()
     def score(self, rows: Any) -> np.ndarray:
