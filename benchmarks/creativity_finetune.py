@@ -46,6 +46,9 @@ def main() -> None:
                     "idea policy")
     ap.add_argument("--ideas-lr", type=float, default=0.05,
                     help="Adam's rate on the idea policy (vinci finetune --ideas-learning-rate)")
+    ap.add_argument("--fit-sharpness", type=float, default=1.0,
+                    help="k of the idea policy's fit prior softmax(k f) (vinci finetune "
+                    "--fit-sharpness)")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -74,6 +77,7 @@ def main() -> None:
                              temperature=args.temperature, candidates=args.candidates,
                              learn=args.learn, ideas_learning_rate=args.ideas_lr,
                              diversity_per_start=args.diversity_per_start,
+                             fit_sharpness=args.fit_sharpness,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 

@@ -36,6 +36,11 @@ def test_the_fit_prior_ranks_classes_as_fit_labels(drawer):
     p = idea_probs(IdeaPolicy.fit_prior(f.shape[1]), f)
     assert np.allclose(p[0], np.exp(f[0]) / np.exp(f[0]).sum())
     assert np.allclose(p[1], 1 / f.shape[1])  # a blank page: every class alike
+    # a sharper prior softmax(k f): the same ranking, more of it on the best fit
+    sharp = idea_probs(IdeaPolicy.fit_prior(f.shape[1], 4.0), f)
+    assert np.allclose(sharp[0], np.exp(4 * f[0]) / np.exp(4 * f[0]).sum())
+    assert np.array_equal(np.argsort(sharp[0]), np.argsort(p[0]))
+    assert sharp[0].max() > p[0].max() and np.allclose(sharp[1], 1 / f.shape[1])
 
 
 def test_sample_ideas_inverts_the_cdf():
@@ -145,11 +150,19 @@ def test_learning_ideas_moves_the_choice_to_what_pays(drawer, monkeypatch):
         finetune(drawer, FinetuneConfig(**base))
     assert (idea_probs(held.ideas, f)[:, k] < p[:, k]).all()
     assert idea_probs(held.ideas, f)[0, k] < 0.2
+    # a sharper anchor: the policy starts at softmax(k f) and a strong KL holds it there
+    sharp = learn_ideas(drawer, FinetuneConfig(**{**base, "steps": 5}, kl_weight=50.0,
+                                               fit_sharpness=4.0))
+    want = idea_probs(IdeaPolicy.fit_prior(f.shape[1], 4.0), f)[1]
+    got = idea_probs(sharp.ideas, f)[1]
+    assert np.abs(got - want).max() < 0.06
+    assert np.abs(got - idea_probs(held.ideas, f)[1]).max() > 0.1  # not the k = 1 prior
 
 
 @pytest.mark.parametrize("given,field", [({"learn": "brain"}, "learn"),
                                          ({"learn": "ideas", "candidates": 4}, "candidates"),
-                                         ({"ideas_learning_rate": 0.0}, "ideas_learning_rate")])
+                                         ({"ideas_learning_rate": 0.0}, "ideas_learning_rate"),
+                                         ({"fit_sharpness": -1.0}, "fit_sharpness")])
 def test_bad_idea_settings_name_the_field(given, field):
     with pytest.raises(FieldError, match=field):
         FinetuneConfig(**given)

@@ -80,6 +80,10 @@ def register(app: typer.Typer) -> None:
             "--ideas-learning-rate", help=field_help(
                 FinetuneConfig, "ideas_learning_rate", "Adam's rate on the idea policy."))
         ] = None,
+        fit_sharpness: Annotated[float | None, typer.Option(
+            "--fit-sharpness", help=field_help(
+                FinetuneConfig, "fit_sharpness",
+                "k of the idea policy's start and anchor, softmax(k * fit)."))] = None,
         candidates: Annotated[int | None, typer.Option(
             "--candidates", min=1, help=field_help(
                 FinetuneConfig, "candidates",
@@ -113,7 +117,7 @@ def register(app: typer.Typer) -> None:
                  "eval_every": eval_every, "diversity_weight": diversity_weight,
                  "temperature": temperature, "candidates": candidates, "learn": learn,
                  "ideas_learning_rate": ideas_learning_rate,
-                 "diversity_per_start": diversity_per_start,
+                 "diversity_per_start": diversity_per_start, "fit_sharpness": fit_sharpness,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = _config(config_file, {k: v for k, v in given.items() if v is not None})
         if threads is not None:

@@ -12,7 +12,8 @@ classes given the start, ``π(c | s) = softmax_c(logits)`` with
     logits_c = f_c + b_c + Σ_k W_ck · (f_k − mean_j f_j)
 
 At ``b = 0, W = 0`` it is the *fit prior* ``π_0(c | s) = softmax(f)``: the classes ranked as
-``fit_labels`` ranks them (its mode is the best fit), uniform on a blank page. ``b`` learns
+``fit_labels`` ranks them (its mode is the best fit), uniform on a blank page; ``W = (k −
+1)·I`` makes it ``softmax(k·f)``, a sharper prior with the same ranking. ``b`` learns
 which ideas pay from anywhere, ``W`` which pay given how the seed fits each class.
 ``vinci finetune --learn ideas`` trains it on a reward with the drawer frozen
 (:mod:`vinci_cli.rl.finetune`); it is kept in a model folder beside the weights
@@ -56,9 +57,11 @@ class IdeaPolicy:
             raise ValueError("an idea policy's weights must be finite")
 
     @classmethod
-    def fit_prior(cls, n_classes: int) -> IdeaPolicy:
-        """``b = 0, W = 0``: the fit prior ``softmax(f)``."""
-        return cls(np.zeros(n_classes, np.float32), np.zeros((n_classes, n_classes), np.float32))
+    def fit_prior(cls, n_classes: int, sharpness: float = 1.0) -> IdeaPolicy:
+        """The fit prior ``softmax(k·f)``: ``b = 0, W = (k − 1)·I`` (``f + (k − 1)(f − mean
+        f)`` is ``k·f`` up to a constant); ``k = 1``, ``W = 0``, is ``softmax(f)``."""
+        return cls(np.zeros(n_classes, np.float32),
+                   ((sharpness - 1.0) * np.eye(n_classes)).astype(np.float32))
 
     @property
     def n_classes(self) -> int:

@@ -105,6 +105,11 @@ class FinetuneConfig:
     ideas_learning_rate: float = 0.05
     """Adam's rate on the idea policy's class biases and fit-to-class map (``learn =
     "ideas"``): they are logits, where a step of 0.05 changes a class's odds by about 5 %."""
+    fit_sharpness: float = 1.0
+    """k of the idea policy's start and KL anchor ``π_0 = softmax(k·f)`` (``learn =
+    "ideas"``; ``f`` the seed's per-step log-likelihood per class). At 1 the best-fitting
+    class holds only 7–17 % of it on the battery's figures (near uniform), so a policy starts
+    far from the drawer's own choice, the best fit; k 4 gives it 22–72 %, the same ranking."""
     candidates: int = 1
     """K > 1: *distil generate-and-test* instead of REINFORCE's centred reward. Each of the
     ``batch`` starts gets K candidate drawings; the one scoring best (reward plus the rarity
@@ -126,7 +131,7 @@ class FinetuneConfig:
                 raise FieldError("finetune", name, "must be > 0")
         for spec in self.eval_shapes:
             seed_spec(spec)
-        for name in ("learning_rate", "ideas_learning_rate"):
+        for name in ("learning_rate", "ideas_learning_rate", "fit_sharpness"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise FieldError("finetune", name, "must be > 0")
         if self.learn not in LEARN:

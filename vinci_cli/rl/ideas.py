@@ -11,7 +11,8 @@ the action is one of C classes:
     ∇J ≈ mean_b (R_b − baseline_{s_b}) ∇ log π(c_b | s_b) − β ∇ mean_b KL(π(·|s_b) ‖ π_0(·|s_b))
 
 with a running mean reward per start as the baseline (starts differ in how much they pay)
-and ``π_0`` the fit prior. It is a contextual bandit over ideas: the agent learns what the
+and ``π_0`` the fit prior ``softmax(k·f)`` (``FinetuneConfig.fit_sharpness`` k), where the
+policy also starts. It is a contextual bandit over ideas: the agent learns what the
 drawer can draw recognisably, and differently, from each figure; its drawings are always
 the drawer's own (a drawing's log-likelihood under the drawer given its class is unchanged).
 """
@@ -49,7 +50,7 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
         raise FieldError("finetune", "learn", "ideas are classes: the model has none")
     out = copy.deepcopy(model).float().eval()
     drawer = out  # frozen: only its idea policy is replaced
-    start = out.ideas or IdeaPolicy.fit_prior(len(out.config.classes))
+    start = out.ideas or IdeaPolicy.fit_prior(len(out.config.classes), config.fit_sharpness)
     bias = torch.tensor(start.bias, dtype=torch.float64, requires_grad=True)
     weight = torch.tensor(start.weight, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.Adam([bias, weight], lr=config.ideas_learning_rate)
@@ -60,7 +61,7 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
     n_classes = len(out.config.classes)
     seeds = [seed_spec(s) for s in config.seed_shapes]
     fits = torch.from_numpy(class_fits(drawer, seeds))
-    prior = torch.log_softmax(fits, -1)  # π_0 = softmax(f)
+    prior = torch.log_softmax(config.fit_sharpness * fits, -1)  # π_0 = softmax(k·f)
     held_out = [seed_spec(s) for s in config.eval_shapes] if config.eval_every else []
     held_fits = class_fits(drawer, held_out) if held_out else np.zeros((0, n_classes))
 
