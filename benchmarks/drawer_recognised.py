@@ -28,6 +28,8 @@ samples reaches the first set's share in only 14 of 24 classes, docs/pretrain.md
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from math import comb
 from pathlib import Path
 
@@ -35,7 +37,9 @@ import numpy as np
 import torch
 
 from vinci_cli.creativity.recogniser import load_recogniser
-from vinci_cli.model.classes import bind_class, bind_mean_class
+from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
+from vinci_cli.fileio import write_bytes
+from vinci_cli.model.classes import CLASS_GUIDANCE, bind_class, bind_mean_class, class_guidance
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.model.store import load_model
@@ -58,32 +62,47 @@ def main() -> None:
     ap.add_argument("--temperatures", type=float, nargs="+", default=[0.5])
     ap.add_argument("--sample-seeds", type=int, nargs="+", default=[0, 11, 12])
     ap.add_argument("--samples", type=int, default=32)
-    ap.add_argument("--guidance", type=float, nargs="+", default=[0.0])
+    ap.add_argument("--guidance", nargs="+", default=["0"],
+                    help="weights W, or 'own': each class at the drawer's own weight "
+                    "(metadata class_guidance, vinci_cli.model.classes.class_guidance)")
     ap.add_argument("--recogniser", type=Path, default=None)
+    ap.add_argument("--choose-guidance", type=Path, default=None, metavar="OUT.json",
+                    help="write each class's best numeric --guidance weight of the first "
+                    "drawer, pooled over the sample sets (ties: the one nearest "
+                    "DEFAULT_GUIDANCE)")
+    ap.add_argument("--into", type=Path, default=None, metavar="MODEL_DIR",
+                    help="with --choose-guidance: also put the weights into this model "
+                    "folder's config.json metadata (class_guidance)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     recogniser = load_recogniser(args.recogniser)
     classes = load_model("default").config.classes
-    # (name, one model per class, the seed stream of drawer_result.py, guide, guidance)
+    # (name, one model per class, the seed stream of drawer_result.py, guide, guidance per
+    # class, the one weight of a numeric --guidance of the first drawer else None)
     subjects = []
     for spec in args.drawer:
         drawer = load_model(spec)
         per_class = [bind_class(drawer, k) for k in range(len(classes))]
-        for w in args.guidance:
-            name = spec if w == 0 else f"{spec} guidance {w:g}"
-            subjects.append((name, per_class, 1, bind_mean_class(drawer) if w else None, w))
+        for text in args.guidance:
+            own = text == "own"
+            w = (class_guidance(drawer, range(len(classes)), DEFAULT_GUIDANCE) if own
+                 else [float(text)] * len(classes))
+            name = (f"{spec} own guidance" if own else spec if not any(w)
+                    else f"{spec} guidance {w[0]:g}")
+            subjects.append((name, per_class, 1, bind_mean_class(drawer) if any(w) else None,
+                             w, None if own or spec != args.drawer[0] else w[0]))
     if args.teachers is not None:
         subjects.append(("teachers", [read_gen_json(args.teachers / f"{c}.gen.json")
-                                      for c in classes], 2, None, 0.0))
+                                      for c in classes], 2, None, [0.0] * len(classes), None))
     counts: dict[tuple[str, float], np.ndarray] = {}  # recognised, summed over the sets
-    for name, models, stream, guide, w in subjects:
+    for name, models, stream, guide, w, _ in subjects:
         for tau in args.temperatures:
             means, total = [], np.zeros(len(classes), dtype=int)
             for seed in args.sample_seeds:
                 hits = []
                 for k, (cls, model) in enumerate(zip(classes, models, strict=True)):
-                    sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w,
+                    sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w[k],
                                 generator=torch_generator(derive_seed(seed, stream, k)))
                     hits.append(sum(v.label == cls and v.recognized
                                     for v in recogniser.classify(sk)))
@@ -106,6 +125,28 @@ def main() -> None:
               f"least the teacher's share in {int((got >= ref).sum())} of {len(classes)} "
               f"classes; below it by more than chance (one-sided Fisher p < 0.05) in "
               f"{len(below)}" + (": " + ", ".join(below) if below else ""), flush=True)
+    if args.choose_guidance is not None:
+        choose(args, subjects, counts, classes)
+
+
+def choose(args: argparse.Namespace, subjects: list, counts: dict, classes: tuple) -> None:
+    """Each class's numeric weight of the first drawer whose pooled count is highest."""
+    tau = args.temperatures[0]
+    tried = [(s[5], counts[s[0], tau]) for s in subjects if s[5] is not None]
+    weights = {}
+    for k, c in enumerate(classes):
+        top = max(got[k] for _, got in tried)
+        weights[c] = min((w for w, got in tried if got[k] == top),
+                         key=lambda w: abs(w - DEFAULT_GUIDANCE))
+    write_bytes(args.choose_guidance, (json.dumps(weights, indent=1) + "\n").encode())
+    print(f"chosen weights -> {args.choose_guidance}: {weights}")
+    if args.into is not None:
+        path = args.into / "config.json"
+        doc = json.loads(path.read_text())
+        doc["metadata"][CLASS_GUIDANCE] = weights
+        doc["metadata"].setdefault("class_guidance_chosen_by", " ".join(sys.argv))
+        write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
+        print(f"written into {path}")
 
 
 if __name__ == "__main__":

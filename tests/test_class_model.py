@@ -381,6 +381,28 @@ def test_guided_sampling() -> None:
         draw(bind_class(model, 1), guide=model, guidance=1.0)
     with pytest.raises(ValueError, match="guidance must be >= 0"):
         draw(bind_class(model, 1), guide=free, guidance=-1.0)
+    # One weight a sketch: each row is guided by its own w (0 is plain, to rounding).
+    mixed = draw(bind_class(model, 1), guide=free, guidance=[0.0, 3.0, 3.0])
+    assert np.allclose(mixed[0], plain[0], atol=1e-4)
+    assert all(np.allclose(a, b, atol=1e-4) for a, b in zip(mixed[1:], guided[1:], strict=True))
+    with pytest.raises(ValueError, match="guidance must be >= 0"):
+        draw(bind_class(model, 1), guide=free, guidance=[0.0, -1.0, 1.0])
+
+
+def test_a_models_own_guidance_per_class() -> None:
+    from vinci_cli.errors import ModelFormatError
+    from vinci_cli.model.classes import CLASS_GUIDANCE, class_guidance
+
+    model = tiny()
+    assert class_guidance(model, [0, 2], 1.0) == [1.0, 1.0]  # none of its own: the default
+    model.metadata = {**model.metadata, CLASS_GUIDANCE: {CLASSES[0]: 0.0, CLASSES[2]: 1.5}}
+    assert class_guidance(model, [0, 1, 2], 1.0) == [0.0, 1.0, 1.5]
+    # a bound class keeps the table and takes its own class's weight for every sketch
+    assert class_guidance(bind_class(model, 2), [0, 0], 1.0) == [1.5, 1.5]
+    for bad in ({CLASSES[0]: -1.0}, {CLASSES[0]: "x"}, [0.5]):
+        model.metadata = {**model.metadata, CLASS_GUIDANCE: bad}
+        with pytest.raises(ModelFormatError, match=CLASS_GUIDANCE):
+            class_guidance(model, [0], 1.0)
 
 
 def test_draw_with_guidance(runner, tmp_path) -> None:
@@ -418,3 +440,22 @@ def test_draw_with_guidance(runner, tmp_path) -> None:
                               "--max-len", "5", "--seed", "0", "-o", str(tmp_path / "p.json")])
     assert res.exit_code == 0, res.output
     assert "guidance" not in json.loads((tmp_path / "p.json").read_text())[0]
+    # A model with weights of its own per class: without --guidance each class is drawn
+    # at its own weight (the default's elsewhere); --guidance W still sets one for all.
+    from vinci_cli.model.classes import CLASS_GUIDANCE
+
+    own = tiny()
+    own.metadata = {**own.metadata, CLASS_GUIDANCE: {"dog": 0.25}}
+    own.save(tmp_path / "own")
+    for name, extra in (("own", []), ("own-set", ["--guidance", "1.5"])):
+        res = runner.invoke(app, ["draw", "--model", str(tmp_path / "own"), *args, *extra,
+                                  "-o", str(tmp_path / f"{name}.json")])
+        assert res.exit_code == 0, res.output
+    assert [r["guidance"] for r in json.loads((tmp_path / "own.json").read_text())] == [0.25] * 2
+    assert all(r["guidance"] == 1.5 for r in json.loads((tmp_path / "own-set.json").read_text()))
+    res = runner.invoke(app, ["draw", "--model", str(tmp_path / "own"), "-n", "4", "--seed",
+                              "1", "--max-len", "8", "-o", str(tmp_path / "mixed.json")])
+    assert res.exit_code == 0, res.output
+    assert {(r["word"] == "dog", r["guidance"])
+            for r in json.loads((tmp_path / "mixed.json").read_text())} <= {
+        (True, 0.25), (False, DEFAULT_GUIDANCE)}

@@ -75,8 +75,9 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     seed alone (a note says so on stderr). ``class_name`` picks one class of
     class-conditional models (``MODEL:CLASS``); without it they draw a random class on a
     blank page and the best-fitting class of a seed. ``guidance`` samples them with class
-    guidance (``sampling.sample(guide=)``) against their mean-class model; ``None`` is
-    :data:`~vinci_cli.creativity.subjects.DEFAULT_GUIDANCE` for a model with classes, 0 for
+    guidance (``sampling.sample(guide=)``) against their mean-class model; ``None`` is the
+    model's own weight for each class (``classes.class_guidance``), else
+    :data:`~vinci_cli.creativity.subjects.DEFAULT_GUIDANCE`, for a model with classes, 0 for
     one without (0 turns it off).
 
     A progress bar on a terminal's stderr; otherwise one summary line there when done."""
@@ -146,12 +147,12 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
                                 temperature=sub.temperature)
                     if sub.candidates > 1:  # generate-and-test: kept from this many each
                         meta["best_of"] = sub.candidates
-                    if sub.guidance:
-                        meta["guidance"] = sub.guidance
                 for k, (i, d) in enumerate(zip(idx, drawn, strict=True)):
                     cls = resp.last_classes[k] if resp.last_classes else None
-                    out[i] = SketchRecord(d, len(seed.strokes),
-                                          {**meta, "word": cls} if cls else meta)
+                    w = resp.last_guidance[k] if resp.last_guidance else 0.0
+                    out[i] = SketchRecord(d, len(seed.strokes), {
+                        **meta, **({"word": cls} if cls else {}),
+                        **({"guidance": w} if w else {})})
             progress.advance(task)
         progress.update(task, description="done")
     if not is_tty():
@@ -229,8 +230,9 @@ def register(app: typer.Typer) -> None:
                                        "away from the model given no class by W "
                                        "(docs/pretrain.md; more recognisable, less varied; "
                                        "0 = plain sampling).",
-                                       show_default="1 for a model with classes, such as "
-                                       "the default; 0 without")
+                                       show_default="the model's own weight for each "
+                                       "class, else 1, for a model with classes such as the "
+                                       "default; 0 without")
         ] = None,
         seed_value: Annotated[
             int | None, typer.Option("--seed", min=0,

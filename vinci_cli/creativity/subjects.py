@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from vinci_cli.creativity.items import Item
 from vinci_cli.errors import InputError, VinciError
 from vinci_cli.model import store
-from vinci_cli.model.classes import choose_labels
+from vinci_cli.model.classes import choose_labels, class_guidance
 from vinci_cli.model.sampling import sample
 from vinci_cli.rewards.registry import load_reward
 from vinci_cli.rl import trainer
@@ -34,8 +34,9 @@ DEFAULT_TEMPERATURE = 0.5
 """Sampling temperature of a model subject given without ``@T``."""
 DEFAULT_GUIDANCE = 1.0
 """Class guidance of a subject whose ``guidance`` is ``None`` (``vinci draw`` without
-``--guidance``) when its model has classes: the embedded drawer's blank-page drawings are
-recognised as their class most often at w 1 (docs/pretrain.md, "Class guidance"). The
+``--guidance``) when its model has classes and no weight of its own for the class
+(``classes.class_guidance``): the embedded drawer's blank-page drawings are recognised as
+their class most often at w 1 over all classes (docs/pretrain.md, "Class guidance"). The
 battery, the creativity rewards and the agents keep w 0 (plain sampling, ``Subject``'s
 default), the baselines their figures were measured against."""
 SEARCH_REWARD = "creative"
@@ -63,7 +64,8 @@ class Subject(NamedTuple):
     """Candidates drawn per response by a generate-and-test model subject (``bestK:``)."""
     guidance: float | None = 0.0
     """Class guidance weight (models only; 0 = plain sampling, ``sampling.sample``; ``None``
-    = :data:`DEFAULT_GUIDANCE` for a class-conditional model, 0 for one without classes)."""
+    = the model's own weight per class, ``classes.class_guidance``, else
+    :data:`DEFAULT_GUIDANCE`, for a class-conditional model; 0 for one without classes)."""
 
 
 def parse_model_subject(text: str, temperature: float = DEFAULT_TEMPERATURE) -> Subject:
@@ -148,12 +150,17 @@ class Responder:
         """The classes of the last :meth:`draw` of a class-conditional model (else empty)."""
         self.search = load_reward(SEARCH_REWARD) if subject.candidates > 1 else None
         self.guide = None
+        self.own_guidance = False
+        """Guide each class by the model's own weight (``classes.class_guidance``)."""
+        self.last_guidance: list[float] = []
+        """The guidance weight of each sketch of the last :meth:`draw` (a model's)."""
         if subject.kind == "model":
             self.model = store.load_model(subject.spec)
             if subject.guidance is None:
                 try:
                     self.guide = store.load_guide(subject.spec, self.model)
                     w = DEFAULT_GUIDANCE
+                    self.own_guidance = True
                 except InputError:  # no classes: nothing to guide against
                     w = 0.0
                 self.subject = subject = subject._replace(guidance=w)
@@ -202,6 +209,11 @@ class Responder:
             else:
                 self.last_classes = [str(self.model.metadata["class"])] * m if (
                     "class" in self.model.metadata) else []
+            if self.own_guidance:
+                rows = [0] * m if labels is None else labels
+                self.last_guidance = class_guidance(self.model, rows, DEFAULT_GUIDANCE)
+            else:
+                self.last_guidance = [float(self.subject.guidance or 0.0)] * m
             drawn = [
                 as_stroke3(s)
                 for s in sample(
@@ -213,7 +225,7 @@ class Responder:
                     labels=labels,
                     generator=gen,
                     guide=self.guide,
-                    guidance=self.subject.guidance,
+                    guidance=self.last_guidance,
                 )
             ]
             if self.search is None:
@@ -221,6 +233,7 @@ class Responder:
             scores, found = self.search.score_each(drawn, [len(seed_strokes)] * m)
             keep = pick_responses(scores, found, n, NEW_CLASS_BONUS)
             self.last_classes = [self.last_classes[i] for i in keep] if self.last_classes else []
+            self.last_guidance = [self.last_guidance[i] for i in keep]
             return [drawn[i] for i in keep]
         assert self.agent is not None
         env = self.agent.make_env()

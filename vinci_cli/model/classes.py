@@ -134,3 +134,31 @@ def class_fits(model: SketchRNN, seeds: list[np.ndarray]) -> np.ndarray:
 def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[int]:
     """``n`` classes drawn uniformly (``vinci draw`` with no ``--class``)."""
     return [int(k) for k in rng.integers(0, len(model.config.classes), size=n)]
+
+
+CLASS_GUIDANCE = "class_guidance"
+"""The metadata key of a class-conditional model's own class-guidance weight per class
+(``{class: w}``; a bound one-class model inherits it), chosen by
+``benchmarks/drawer_guidance.py``: guidance helps classes that are confused with each
+other and hurts those drawn as many similar strokes (docs/pretrain.md, "Class guidance")."""
+
+
+def class_guidance(model: SketchRNN, labels: Any, default: float) -> list[float]:
+    """Each sketch's guidance weight: its class's entry in the model's
+    :data:`CLASS_GUIDANCE` metadata, ``default`` where there is none. ``labels`` are class
+    indices of a class-conditional model (one per sketch); a bound one-class model takes one
+    ``labels`` entry per sketch too (any value), its own class for all. ModelFormatError
+    names the metadata when it is not a map of class names to numbers >= 0."""
+    from vinci_cli.errors import ModelFormatError
+
+    table = model.metadata.get(CLASS_GUIDANCE)
+    names = ([model.config.classes[int(k)] for k in labels] if model.config.classes
+             else [model.metadata.get("class")] * len(labels))
+    if table is None:
+        return [float(default)] * len(names)
+    if not isinstance(table, dict) or not all(
+            isinstance(w, int | float) and not isinstance(w, bool) and np.isfinite(w) and w >= 0
+            for w in table.values()):
+        raise ModelFormatError(f"model {model.metadata.get('name', '?')}: metadata "
+                               f"{CLASS_GUIDANCE!r} must map class names to numbers >= 0")
+    return [float(table.get(c, default)) if c is not None else float(default) for c in names]

@@ -41,15 +41,16 @@ def split_output(y: Tensor, num_mixture: int) -> MixtureParams:
 
 
 
-def guide_logits(y: Tensor, y_free: Tensor, num_mixture: int, weight: float) -> Tensor:
+def guide_logits(y: Tensor, y_free: Tensor, num_mixture: int, weight: float | Tensor
+                 ) -> Tensor:
     """Class guidance on the discrete choices of one step: the pen and π logits become
     ``u + (1 + w)(c − u)`` — the categorical ``p_c^{1+w} / p_u^w``, renormalised, as
     classifier-free guidance forms it (Ho & Salimans 2022, eq. 6) — where ``c`` are the
     class-conditional outputs ``y`` and ``u`` those of a model given no class
     (``y_free``). The offsets' μ, σ, ρ stay the conditional ones: guidance picks which
-    component and which pen state, not where a component puts the pen. ``w`` = 0
-    returns ``y``."""
-    if weight == 0.0:
+    component and which pen state, not where a component puts the pen. ``weight`` is a
+    number or a ``(batch, 1)`` tensor (one w a row); a number 0 returns ``y``."""
+    if not isinstance(weight, Tensor) and weight == 0.0:
         return y
     k = 3 + num_mixture  # 3 pen logits, then the M mixture weights
     guided = y_free[..., :k] + (1.0 + weight) * (y[..., :k] - y_free[..., :k])

@@ -10,6 +10,7 @@ Inputs and outputs are stroke-3 in pixels; the model runs in normalised units.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -115,7 +116,7 @@ def sample(
     generator: torch.Generator | None = None,
     seed_epsilon: float = SEED_EPSILON,
     guide: SketchRNN | None = None,
-    guidance: float = 0.0,
+    guidance: float | Sequence[float] = 0.0,
 ) -> list[np.ndarray]:
     """Draw ``n`` sketches at once (one decoder step for the whole batch per time step).
 
@@ -134,8 +135,9 @@ def sample(
     pixels (:data:`SEED_EPSILON`; 0: as drawn). ``guide``, a model of the same shape given
     no class (``classes.bind_mean_class`` of the class model), is stepped beside ``model``
     on the same rows and the same z, and each step's pen and π logits are pushed away
-    from its own by ``guidance`` w (:func:`~vinci_cli.model.mixture.guide_logits`; w = 0
-    or no guide: plain sampling). Returns float32 stroke-3 arrays in pixels.
+    from its own by ``guidance`` w (:func:`~vinci_cli.model.mixture.guide_logits`; one w
+    for all, or one a sketch, e.g. each class's own; w = 0 or no guide: plain sampling).
+    Returns float32 stroke-3 arrays in pixels.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
@@ -153,10 +155,13 @@ def sample(
                              "and mixtures as the model (classes.bind_mean_class)")
         if guide.device != model.device:
             raise ValueError(f"the guide is on {guide.device}, the model on {model.device}")
-    if not (math.isfinite(guidance) and guidance >= 0):
+    w_rows = np.broadcast_to(np.asarray(guidance, dtype=np.float64), (n,))
+    if not (np.isfinite(w_rows).all() and (w_rows >= 0).all()):
         raise ValueError(f"guidance must be >= 0, got {guidance}")
-    if guidance == 0:
+    if not w_rows.any():
         guide = None  # plain sampling: no second decoder to step
+    w_step: float | Tensor = float(w_rows[0]) if (w_rows == w_rows[0]).all() else \
+        torch.tensor(w_rows, dtype=torch.float32, device=model.device)[:, None]
     seeds = _as_seed_list(seed_strokes, n)
     views = [decoder_view(sd, seed_epsilon) for sd in seeds]
     device = model.device
@@ -226,7 +231,7 @@ def sample(
             y, state = model.step_raw(x, state, zt, labels=lab_dev)
             if guide is not None:
                 y_free, free_state = guide.step_raw(x, free_state, z_free)
-                y = guide_logits(y, y_free, cfg.num_mixture, guidance)
+                y = guide_logits(y, y_free, cfg.num_mixture, w_step)
             k = (t - seed_len).clamp(0, max_len - 1)
             offsets, pen = _sample_rows(
                 y, step_noise[rows, k], cfg.num_mixture, temperature, greedy
