@@ -5,7 +5,8 @@ Usage::
 
     python benchmarks/drawer_recognised.py [--drawer default runs/drawer-sharp3 ...] \\
         [--teachers ../shared/models/sketch-rnn-js] [--temperatures 0.5] \\
-        [--sample-seeds 0 11 12] [--guidance 0 1.5] [--recogniser DIR] [--threads 2]
+        [--sample-seeds 0 11 12] [--guidance 0 1.5 | own] [--recogniser DIR] [--threads 2] \\
+        [--choose-guidance OUT.json [--into MODEL_DIR]]
 
 For every drawer (a model name or folder; one class at a time, ``default:CLASS``, z from
 its latent bank), temperature and sample seed: 32 samples a class, judged by the embedded
@@ -15,7 +16,15 @@ draws, and ``--teachers`` adds each class's teacher with the seeds of its teache
 so the three sets show how much one set of 768 drawings moves the figure. ``--guidance W
 ...`` samples the drawers (not the teachers) with class guidance ``W`` against their
 mean-class model (``sampling.sample(guide=)``; 0 = plain sampling, the same drawings as
-without the option).
+without the option); ``own`` samples each class at the drawer's own weight (its metadata
+``class_guidance``, what ``vinci draw`` uses without ``--guidance``).
+
+``--choose-guidance OUT.json`` picks, per class, the numeric weight of the first drawer
+whose drawings were recognised most often, pooled over the sample sets (ties go to the
+weight nearest ``DEFAULT_GUIDANCE``), and writes them; with ``--into MODEL_DIR`` they also
+go into that model folder's ``config.json`` (metadata ``class_guidance``, and
+``class_guidance_chosen_by`` saying how). Choose on sample seeds other than the ones the
+figures are reported on (the defaults 0 11 12), e.g. ``--sample-seeds 21 22 23``.
 
 With ``--teachers``, each drawer's per-class counts are pooled over the sample sets and set
 against the teacher's: the classes whose pooled share is at least the teacher's, and the

@@ -17,8 +17,9 @@ density); beside that the table gives its importance-weighted estimate of -log p
 is the fair comparison. Writes a grid per class (8 drawer samples over 8 teacher
 samples) and an overview grid (4 drawer samples of every class) into ``--images``, and a
 markdown table to stdout. Everything is seeded. The drawer samples as ``vinci draw --class``
-does: with class guidance ``DEFAULT_GUIDANCE`` against its mean-class model (``--guidance
-0``: plain sampling); the teachers, one class each, sample plainly.
+does: with class guidance against its mean-class model, each class at the model's own
+weight (its metadata ``class_guidance``, else ``DEFAULT_GUIDANCE``; ``--guidance W``: one
+weight for every class, 0 = plain sampling); the teachers, one class each, sample plainly.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import torch
 
 from vinci_cli.creativity.recogniser import load_recogniser
 from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
-from vinci_cli.model.classes import bind_class, bind_mean_class
+from vinci_cli.model.classes import bind_class, bind_mean_class, class_guidance
 from vinci_cli.model.pretrain_data import pad_batch
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll
@@ -105,8 +106,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iw-samples", type=int, default=16)
-    ap.add_argument("--guidance", type=float, default=DEFAULT_GUIDANCE,
-                    help="class guidance of the drawer's samples (0: plain sampling)")
+    ap.add_argument("--guidance", default="own",
+                    help="class guidance of the drawer's samples: a weight W for every class "
+                    "(0: plain sampling) or 'own', the model's own per-class weights")
     ap.add_argument("--classes", nargs="*", default=None, help="only these (a quick look)")
     ap.add_argument("--recogniser", type=Path, default=None,
                     help="judge with this recogniser folder (default: the embedded one)")
@@ -118,7 +120,10 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     drawer = load_model(args.drawer)
     recogniser = load_recogniser(args.recogniser)
-    guide = bind_mean_class(drawer) if args.guidance else None
+    n_classes = len(drawer.config.classes)
+    weights = (class_guidance(drawer, range(n_classes), DEFAULT_GUIDANCE)
+               if args.guidance == "own" else [float(args.guidance)] * n_classes)
+    guide = bind_mean_class(drawer) if any(weights) else None
     rows, overview, captions, again = [], [], [], []
     for k, cls in enumerate(drawer.config.classes):
         if args.classes and cls not in args.classes:
@@ -127,7 +132,7 @@ def main() -> None:
         teacher = read_gen_json(args.teachers / f"{cls}.gen.json")
         gen = torch_generator(derive_seed(args.seed, 1, k))
         s_sk = sample(student, args.samples, temperature=args.temperature, generator=gen,
-                      guide=guide, guidance=args.guidance)
+                      guide=guide, guidance=weights[k])
         gen = torch_generator(derive_seed(args.seed, 2, k))
         t_sk = sample(teacher, args.samples, temperature=args.temperature, generator=gen)
         humans = [r.strokes for r in read_ndjson(human_file(args.humans, cls))]
@@ -153,7 +158,7 @@ def main() -> None:
         write_sketches(args.images / "overview.png", overview, columns=8, size=128,
                        captions=captions, plain=True)
     print(f"\n{args.samples} blank-page samples per class at τ {args.temperature} (the drawer "
-          f"with class guidance {args.guidance:g}); NLL on the "
+          f"with class guidance {args.guidance}); NLL on the "
           "25 human drawings per class (quickdraw-25, never trained on)\n")
     print("| class | drawer recognised | teacher recognised | drawer NLL (IW) | teacher NLL | "
           "ratio | drawer NLL at z = 0 (`vinci score`) | ratio |")

@@ -62,6 +62,21 @@ def test_default_drawer_draws_every_class_from_a_blank_page(no_network: None) ->
     assert bind_class(model, "pool").config.classes == ()
 
 
+def test_default_drawer_carries_a_guidance_weight_per_class(no_network: None) -> None:
+    # vinci draw samples each class at the default's own weight (docs/pretrain.md, "A
+    # weight per class"); the table must name every class once, with a weight >= 0, and
+    # binding one class keeps that class's weight
+    from vinci_cli.model.classes import CLASS_GUIDANCE, class_guidance
+
+    model = store.load_model("default")
+    table = model.metadata[CLASS_GUIDANCE]
+    assert sorted(table) == sorted(TEACHER_CLASSES)
+    weights = class_guidance(model, range(len(TEACHER_CLASSES)), -1.0)
+    assert all(w >= 0 for w in weights) and len(set(weights)) > 1
+    k = TEACHER_CLASSES.index("hedgehog")
+    assert class_guidance(store.load_model("default:hedgehog"), [0], -1.0) == [weights[k]]
+
+
 def test_embedded_recogniser_within_2_mb_knows_the_teacher_classes(no_network: None) -> None:
     assert _asset_bytes(recogniser_mod.ASSET_DIR) <= 2 * 1024 * 1024
     rec = load_recogniser()
