@@ -94,7 +94,11 @@ def test_continue_appends_vinci_rows_reproducibly(client):
     assert got["strokes"][-1][2] == 1  # Vinci's turn ends with the pen up
     d = client.get(f"/api/sessions/{sid}").json()
     assert d["by"] == ["person"] * 4 + ["vinci"] * len(got["strokes"])
-    assert d["source"][-1] == f"default:{got['class']}@0.5 seed=3" and got["seed"] == 3
+    # guided at the default's own weight for the class it drew (as vinci draw)
+    w = got["guidance"]
+    assert w > 0 or got["class"] in ("hedgehog", "roller_coaster")
+    guided = f" w={w:g}" if w else ""
+    assert d["source"][-1] == f"default:{got['class']}@0.5{guided} seed=3" and got["seed"] == 3
     # same drawing, same seed → same rows
     other = new(client)
     client.post(f"/api/sessions/{other}/strokes", json={"strokes": STROKE})
@@ -108,7 +112,29 @@ def test_continue_draws_the_asked_class(client):
     r = client.post(f"/api/sessions/{sid}/continue",
                     json={"class": "sheep", "max_rows": 10, "seed": 1})
     assert r.status_code == 200, r.text
-    assert r.json()["class"] == "sheep" and r.json()["source"] == "default:sheep@0.5 seed=1"
+    assert r.json()["class"] == "sheep" and r.json()["source"] == "default:sheep@0.5 w=0.5 seed=1"
+
+
+@needs_default
+def test_continue_guidance_is_the_models_own_unless_given(client):
+    from vinci_cli.model.classes import class_guidance
+
+    own = class_guidance(model_store.load_model("default:bird"), [0], -1.0)[0]
+    sid = new(client)
+    got = {}
+    for g in (None, 0.0, 3.0):
+        body = {"class": "bird", "max_rows": 20, "seed": 4}
+        if g is not None:
+            body["guidance"] = g
+        r = client.post(f"/api/sessions/{new(client)}/continue", json=body)
+        assert r.status_code == 200, r.text
+        got[g] = r.json()
+    assert got[None]["guidance"] == own and got[0.0]["guidance"] == 0.0
+    assert got[0.0]["source"] == "default:bird@0.5 seed=4"  # 0: plain sampling
+    assert got[3.0]["source"] == "default:bird@0.5 w=3 seed=4"
+    assert got[0.0]["strokes"] != got[3.0]["strokes"]  # guidance changes the drawing
+    bad = client.post(f"/api/sessions/{sid}/continue", json={"guidance": -1})
+    assert bad.status_code == 422 and bad.json()["field"] == "guidance"
 
 
 @needs_default
@@ -409,7 +435,10 @@ def test_continue_with_a_store_model_but_never_a_path(client, shared_models, tmp
     r = client.post(f"/api/sessions/{sid}/continue",
                     json={"model": "sheep", "max_rows": 8, "seed": 2, "temperature": 0.3})
     assert r.status_code == 200, r.text
-    assert r.json()["source"] == "sheep@0.3 seed=2"
+    assert r.json()["source"] == "sheep@0.3 seed=2" and r.json()["guidance"] == 0.0
+    # a one-class model has nothing to guide against: asking for guidance names the field
+    r = client.post(f"/api/sessions/{sid}/continue", json={"model": "sheep", "guidance": 1})
+    assert r.status_code == 422 and r.json()["field"] == "guidance"
     # a model directory in the server's working directory is not a store model
     (tmp_path / "cwdmodel").mkdir()
     monkeypatch.chdir(tmp_path)

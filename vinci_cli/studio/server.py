@@ -31,9 +31,10 @@ from vinci_cli import limits
 from vinci_cli.creativity.items import Item, battery, find_item
 from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
 from vinci_cli.creativity.recogniser import load_recogniser
+from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
 from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
-from vinci_cli.model.classes import all_classes, fit_labels, random_labels
+from vinci_cli.model.classes import all_classes, class_guidance, fit_labels, random_labels
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import ScoringBank
 from vinci_cli.seeding import make_rng, torch_generator
@@ -83,6 +84,9 @@ class Continue(_Body):
     temperature: float = Field(0.5, gt=0, le=2, allow_inf_nan=False)
     max_rows: int = Field(DEFAULT_MAX_ROWS, ge=1, le=500)
     seed: int | None = Field(None, ge=0, le=2**63 - 1)
+    guidance: float | None = Field(None, ge=0, le=10, allow_inf_nan=False)
+    """Class guidance weight (``sampling.sample(guide=)``): None = the model's own weight for
+    the class drawn, as ``vinci draw`` (``classes.class_guidance``); 0 = plain sampling."""
 
 
 CANVAS = (800.0, 600.0)
@@ -219,6 +223,18 @@ class Models:
                 self._extra[key] = ScoringBank(all_classes(model), dtype=torch.float32)
             return self._extra[key]
 
+    def guide(self, name: str, model: Any) -> Any:
+        """The mean-class model that class guidance pushes ``name``'s drawings away from
+        (bound once), or None for a model without classes."""
+        with self._lock:
+            key = f"guide:{name}"
+            if key not in self._extra:
+                try:
+                    self._extra[key] = model_store.load_guide(name, model)
+                except InputError:  # no classes: nothing to guide against
+                    self._extra[key] = None
+            return self._extra[key]
+
     def recogniser(self) -> Any:
         """The embedded recogniser (loaded once), or None where none is installed."""
         with self._lock:
@@ -231,9 +247,9 @@ class Models:
 
 
 def _continue(models: Models, strokes: np.ndarray, body: Continue
-              ) -> tuple[np.ndarray, str | None]:
-    """Vinci's new rows after ``strokes`` and the class drawn, if the model has classes
-    (runs in a worker thread)."""
+              ) -> tuple[np.ndarray, str | None, float]:
+    """Vinci's new rows after ``strokes``, the class drawn, if the model has classes, and
+    the class guidance weight it drew with (runs in a worker thread)."""
     model = models.get(body.model)
     classes = model.config.classes
     if body.class_ is not None and not classes:
@@ -253,13 +269,22 @@ def _continue(models: Models, strokes: np.ndarray, body: Continue
     if classes:
         labels = ([classes.index(body.class_)] if body.class_ is not None
                   else _fitting_class(models, body.model, model, context, rng))
+    guide = models.guide(body.model, model) if body.guidance != 0 else None
+    if guide is None and body.guidance:
+        raise ApiError(422, "guidance", f"model {body.model!r} has no classes: class guidance "
+                       "needs a class-conditional model (such as default)")
+    w = 0.0
+    if guide is not None:
+        w = (float(body.guidance) if body.guidance is not None
+             else class_guidance(model, labels or [0], DEFAULT_GUIDANCE)[0])
     out = sample(model, 1, seed_strokes=context, temperature=body.temperature,
-                 max_len=body.max_rows, labels=labels, generator=torch_generator(seed))[0]
+                 max_len=body.max_rows, labels=labels, generator=torch_generator(seed),
+                 guide=guide if w else None, guidance=w)[0]
     new = np.array(out[len(context):], dtype=np.float32).reshape(-1, 3)
     if len(new):
         new[:, 2] = (new[:, 2] > 0.5).astype(np.float32)
         new[-1, 2] = 1.0  # Vinci's turn ends with its pen lifted
-    return new, (classes[labels[0]] if labels else None)
+    return new, (classes[labels[0]] if labels else None), w
 
 
 def _fitting_class(models: Models, name: str, model: Any, context: np.ndarray,
@@ -485,14 +510,16 @@ def create_app(db: str | Path, token: str | None = None,
             d = await asyncio.to_thread(st.drawing, sid)
             if body.seed is None:  # every turn is seeded: a fresh seed, stored with the rows
                 body = body.model_copy(update={"seed": secrets.randbelow(2**31)})
-            new, drawn = await asyncio.to_thread(_continue, app.state.models, d.strokes, body)
+            new, drawn, w = await asyncio.to_thread(_continue, app.state.models, d.strokes,
+                                                    body)
             model = body.model if drawn is None else f"{body.model}:{drawn}"
-            source = f"{model}@{body.temperature:g} seed={body.seed}"
+            guided = f" w={w:g}" if w else ""
+            source = f"{model}@{body.temperature:g}{guided} seed={body.seed}"
             n = d.session.rows
             if len(new):
                 n = await asyncio.to_thread(st.append, sid, new, "vinci", source)
         return {"strokes": new.tolist(), "rows": n, "source": source, "seed": body.seed,
-                "class": drawn}
+                "class": drawn, "guidance": w}
 
     @app.get("/api/sessions/{sid}/export.{fmt}")
     async def export(sid: str, fmt: str, paper: str = "A4", pen: str = "z") -> Response:
