@@ -11,7 +11,8 @@
 3. Continuing the battery's figures, 32 samples each at τ 0.5 (40 new rows at most), z
    from the latent bank and from the prior N(0, I): the share recognised (any class, and as
    the class the drawer was asked for); with ``--guidance W ...`` the bank's row again with
-   class guidance W (what ``vinci draw --seed-shape`` does with a class-conditional model).
+   class guidance W, or ``own``: each continuation at the model's own weight for the class
+   it draws (what ``vinci draw --seed-shape`` does with a class-conditional model).
 4. The same continuations with the bank code chosen by how well it explains the seed: the
    code of the class with the highest log-likelihood of the seed's rows (its decoder view,
    teacher-forced), or one drawn with probability ∝ that likelihood (a posterior over the
@@ -35,14 +36,16 @@ def main() -> None:
     ap.add_argument("--bank-data", type=str, nargs="*", default=[])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--drawer", default="default", help="model to check (default: embedded)")
-    ap.add_argument("--guidance", type=float, nargs="*", default=[],
-                    help="also continue the battery with class guidance W (section 3)")
+    ap.add_argument("--guidance", nargs="*", default=[],
+                    help="also continue the battery with class guidance W, or 'own' (the "
+                    "model's own weight per class; section 3)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
     from vinci_cli.creativity.items import battery, battery_starts
     from vinci_cli.creativity.recogniser import load_recogniser
-    from vinci_cli.model.classes import bind_mean_class, choose_labels, fit_labels
+    from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
+    from vinci_cli.model.classes import bind_mean_class, choose_labels, class_guidance, fit_labels
     from vinci_cli.model.latents import fit_from_labelled
     from vinci_cli.model.sampling import SEED_EPSILON, sample
     from vinci_cli.model.store import load_model
@@ -93,15 +96,19 @@ def main() -> None:
               f"{len(battery('B'))} figures get new rows; mean {np.mean(rows):.1f} new rows")
     figures = [seed_spec(s) for s in battery_starts() if s != "blank"]
     runs = [("latent bank", bank, 0.0), ("prior N(0, I)", None, 0.0)]
-    runs += [(f"latent bank, guidance {w:g}", bank, w) for w in args.guidance]
+    runs += [(f"latent bank, guidance {w}", bank, w if w == "own" else float(w))
+             for w in args.guidance]
     for name, latents, w in runs:
         model.latents = latents
         guide = bind_mean_class(model) if w else None
         seen, right = [], []
         for i, fig in enumerate(figures):
             labels = choose_labels(model, fig, 32, make_rng(i))
+            weights = (class_guidance(model, labels, DEFAULT_GUIDANCE) if w == "own"
+                       else float(w))
             drawn = sample(model, 32, seed_strokes=fig, labels=labels, temperature=0.5,
-                           max_len=40, generator=torch_generator(i), guide=guide, guidance=w)
+                           max_len=40, generator=torch_generator(i), guide=guide,
+                           guidance=weights)
             verdicts = rec.classify(drawn)
             seen += [v.recognized for v in verdicts]
             right += [v.recognized and v.label == classes[k]
