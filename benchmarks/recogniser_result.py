@@ -11,8 +11,9 @@ the share called "none" or below the threshold (not recognised); (c) the 24×24 
 matrix of the top-1 (rows: true class), plus a column counting each row's drawings whose
 verdict is "none", as a PNG; (d) the likelihood bank (one Sketch-RNN per class, lowest
 per-step NLL, :class:`vinci_cli.creativity.bank.ClassBank`) on the same drawings; (e) 200
-random 40-row pen-down scribbles (``N(0, 25²)`` offsets): the share recognised. Prints a
-markdown table.
+random 40-row pen-down scribbles (``N(0, 25²)`` offsets): the share recognised; (f) with
+the bank, the two together as a product of experts (top-1 of ``log p_rec + α log p_bank``
+for a few α). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -160,6 +161,17 @@ def main() -> None:
                                                for c, t in zip(c_pos, truth, strict=True)])),
             "neg_rejected": float(np.mean([not c.recognised for c in c_neg])),
         }
+        # the two judges together (a product of experts): top-1 of log p_rec + α log p_bank
+        # over the 24 classes, p_bank = softmax(−β · nll) at the bank's β
+        from vinci_cli.creativity.bank import probabilities as bank_probs
+
+        nll = np.array([c.nll for c in c_pos], dtype=np.float64)[:, order]
+        log_b = np.log(np.clip(bank_probs(np.where(np.isfinite(nll), nll, 1e4).T,
+                                          bank.config.beta).T, 1e-300, 1.0))
+        q = p_pos[:, :k] / p_pos[:, :k].sum(axis=1, keepdims=True)
+        log_r = np.log(np.clip(q, 1e-300, 1.0))
+        ensemble = {a: float(((log_r + a * log_b).argmax(axis=1) == truth_a).mean())
+                    for a in (0.0, 0.1, 0.25, 0.5, 1.0, 2.0)}
 
     def cell(d: dict[str, float] | None, key: str) -> str:
         return "—" if d is None or key not in d else f"{d[key]:.1%}"
@@ -183,6 +195,10 @@ def main() -> None:
             ("random 40-row scribbles recognised (200)", "scribbles_recognised")]
     for label, key in rows:
         print(f"| {label} | {cell(r, key)} | {cell(b, key)} |")
+    if b is not None:
+        print()
+        print("recogniser × bank, top-1 of log p_recogniser + α · log p_bank over the 24 "
+              "classes: " + ", ".join(f"α {a:g} {t:.1%}" for a, t in ensemble.items()))
     print()
     print(f"wrote {args.out}")
 
