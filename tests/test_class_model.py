@@ -271,7 +271,65 @@ def test_a_teacher_that_never_ends_is_one_clear_error() -> None:
         model.decoder.output.bias[2] = -1e4
     with pytest.raises(InputError, match=r"endless: too few finished samples at "
                                          r"--temperature 0.25 \(0 of \d+ drawn"):
-        _draw(model, 4, 0.25, seed=0, batch=8)
+        _draw(model, 4, 0.25, lambda r: r, batch=8)
+
+
+def _ending(model: SketchRNN) -> SketchRNN:
+    """``model`` with its pen-end logit raised so that samples finish within max_seq_len,
+    and its classes far apart (so that guiding away from their mean shows)."""
+    with torch.no_grad():
+        model.decoder.output.bias[2] = 1.0
+        model.class_embedding.weight.mul_(20.0)
+    return model
+
+
+def test_a_drawers_own_samples_make_a_labelled_set() -> None:
+    from vinci_cli.errors import InputError
+    from vinci_cli.model.distill import drawer_samples
+
+    model = _ending(tiny())
+    data = drawer_samples(model, 3, guidance=[0.0, 0.0, 0.0], valid_per_class=2,
+                          temperature=0.5, seed=4, batch=16)
+    assert data.classes == CLASSES
+    assert data.train.labels.tolist() == [0] * 3 + [1] * 3 + [2] * 3
+    assert data.valid.labels.tolist() == [0, 0, 1, 1, 2, 2] and not data.test.sketches
+    assert all(1 < len(s) < model.config.max_seq_len + 1 for s in data.train.sketches)
+    again = drawer_samples(model, 3, guidance=[0.0, 0.0, 0.0], valid_per_class=2,
+                           temperature=0.5, seed=4, batch=16)
+    assert all(np.array_equal(x, y) for x, y in zip(data.train.sketches, again.train.sketches,
+                                                   strict=True))  # seeded
+    guided = drawer_samples(model, 3, guidance=[0.0, 4.0, 0.0], valid_per_class=2,
+                            temperature=0.5, seed=4, batch=16)
+    same = [np.array_equal(x, y) for x, y in zip(data.train.sketches, guided.train.sketches,
+                                                 strict=True)]
+    assert all(same[:3]) and all(same[6:]) and not all(same[3:6])  # only class 1 is guided
+    with pytest.raises(InputError, match="2 weights for 3 classes"):
+        drawer_samples(model, 3, guidance=[0.0, 0.0], temperature=0.5)
+    plain = SketchRNN(SketchRNNConfig(dec_rnn_size=8, num_mixture=2, conditional=False))
+    with pytest.raises(InputError, match="has no classes"):
+        drawer_samples(plain, 3, guidance=[], temperature=0.5)
+
+
+def test_pretrain_data_takes_teachers_or_a_drawer(runner, tmp_path) -> None:
+    from vinci_cli.cli import app
+    from vinci_cli.sketch.labelled import load_labelled
+
+    model = _ending(tiny())
+    model.save(tmp_path / "classy")
+    spec = str(tmp_path / "classy")
+    out = tmp_path / "own.npz"
+    res = runner.invoke(app, ["pretrain-data", "--drawer", spec, "-o", str(out), "--per-class",
+                              "2", "--valid-per-class", "1", "--temperature", "0.5"])
+    assert res.exit_code == 0, res.output
+    assert load_labelled(out).classes == CLASSES
+    for args, msg in ((["-o", str(out)], "exactly one of --teachers DIR and --drawer"),
+                      (["-o", str(out), "--drawer", spec, "--teachers", str(tmp_path)],
+                       "exactly one of"),
+                      (["-o", str(out), "--teachers", str(tmp_path), "--guidance", "1"],
+                       "with --drawer only")):
+        res = runner.invoke(app, ["pretrain-data", *args])
+        assert res.exit_code == 2 and msg in res.output, res.output
+        assert "Traceback" not in res.output
 
 
 # --------------------------------------------------------------------------- class heads

@@ -117,14 +117,25 @@ def _preparing(data: str, doodles: int, shapes: str) -> Any:
 def register(app: typer.Typer) -> None:
     @app.command("pretrain-data")
     def pretrain_data_cmd(
-        teachers: Annotated[
-            Path,
-            typer.Option("--teachers", metavar="DIR",
-                         help="Folder of sketch-rnn-js CLASS.gen.json decoders (one class each)."),
-        ],
         out: Annotated[
             Path, typer.Option("--out", "-o", metavar="FILE.npz", help="The labelled set to write.")
         ],
+        teachers: Annotated[
+            Path | None,
+            typer.Option("--teachers", metavar="DIR",
+                         help="Folder of sketch-rnn-js CLASS.gen.json decoders (one class each)."),
+        ] = None,
+        drawer: Annotated[
+            str | None,
+            typer.Option("--drawer", metavar="MODEL",
+                         help="Sample a class-conditional model's own classes instead of "
+                         "--teachers (a store name, default, or a folder)."),
+        ] = None,
+        guidance: Annotated[
+            float | None,
+            typer.Option(help="With --drawer: class guidance weight for every class (0: "
+                         "plain; default: the model's own weight per class)."),
+        ] = None,
         per_class: Annotated[
             int, typer.Option(help="Training samples per class.")
         ] = 4000,
@@ -143,25 +154,43 @@ def register(app: typer.Typer) -> None:
             DeviceChoice, typer.Option(help="Where the teachers run.")
         ] = DeviceChoice.auto,
     ) -> None:
-        """Sample teacher decoders into a labelled set for distillation (vinci pretrain --data)."""
+        """Sample teacher decoders (or a class-conditional drawer's own classes) into a
+        labelled set for distillation (vinci pretrain --data) or a recogniser."""
+        from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
         from vinci_cli.device import resolve_device
-        from vinci_cli.model.distill import teacher_samples
+        from vinci_cli.model import store
+        from vinci_cli.model.classes import class_guidance
+        from vinci_cli.model.distill import drawer_samples, teacher_samples
         from vinci_cli.sketch.labelled import save_labelled
 
         if out.suffix.lower() != ".npz":
             raise InputError(f"--out {out}: the labelled set is written as a .npz file")
         if not (temperature > 0):
             raise InputError(f"--temperature must be > 0, got {temperature}")
+        if (teachers is None) == (drawer is None):
+            raise InputError("give exactly one of --teachers DIR and --drawer MODEL")
+        if guidance is not None and (drawer is None or not (guidance >= 0)):
+            raise InputError(f"--guidance {guidance}: a weight >= 0, with --drawer only")
         dev = resolve_device(device.value)
-        with step_progress("teachers", "{task.fields[name]}", tty_only=False) as progress:
-            task = progress.add_task("teachers", total=None, name="")
+        with step_progress("classes", "{task.fields[name]}", tty_only=False) as progress:
+            task = progress.add_task("classes", total=None, name="")
 
             def on_class(done: int, total: int, name: str) -> None:
                 progress.update(task, completed=done, total=total, name=name)
 
-            data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
-                                   temperature=temperature, seed=seed, device=dev,
-                                   raw=raw, on_class=on_class)
+            if drawer is not None:
+                model = store.load_model(drawer, dev)
+                n = len(model.config.classes)
+                weights = ([guidance] * n if guidance is not None
+                           else class_guidance(model, range(n), DEFAULT_GUIDANCE))
+                data = drawer_samples(model, per_class, guidance=weights,
+                                      valid_per_class=valid_per_class, temperature=temperature,
+                                      seed=seed, raw=raw, on_class=on_class)
+            else:
+                assert teachers is not None
+                data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
+                                       temperature=temperature, seed=seed, device=dev,
+                                       raw=raw, on_class=on_class)
         save_labelled(out, data)
         console.print(
             f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "

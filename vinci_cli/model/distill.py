@@ -21,14 +21,16 @@ the same file whatever else runs.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from vinci_cli.errors import InputError
+from vinci_cli.model.classes import bind_class, bind_mean_class
 from vinci_cli.model.sampling import sample
+from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.seeding import derive_seed, torch_generator
 from vinci_cli.sketch.labelled import LabelledSet, LabelledSplit
@@ -53,19 +55,23 @@ def teacher_files(directory: str | Path) -> list[Path]:
     return files
 
 
-def _draw(model, n: int, temperature: float, seed: int, batch: int) -> list[np.ndarray]:
-    """``n`` finished samples (each ended before ``max_seq_len``)."""
+def _draw(model, n: int, temperature: float, seed_of_round: Callable[[int], int], batch: int,
+          guide: SketchRNN | None = None, guidance: float = 0.0) -> list[np.ndarray]:
+    """``n`` finished samples (each ended before ``max_seq_len``); round ``r`` of ``batch``
+    draws is seeded by ``seed_of_round(r)``."""
     out: list[np.ndarray] = []
     limit = model.config.max_seq_len
     round_ = 0
     while len(out) < n:
-        gen = torch_generator(derive_seed(seed, round_))
-        got = sample(model, batch, temperature=temperature, max_len=limit, generator=gen)
+        gen = torch_generator(seed_of_round(round_))
+        got = sample(model, batch, temperature=temperature, max_len=limit, generator=gen,
+                     guide=guide if guidance else None, guidance=guidance)
         out += [s for s in got if 1 < len(s) < limit]
         round_ += 1
         if round_ > 50 + 4 * n // batch:
+            name = model.metadata.get("name") or model.metadata.get("class")
             raise InputError(
-                f"teacher {model.metadata.get('name')}: too few finished samples at "
+                f"model {name}: too few finished samples at "
                 f"--temperature {temperature:g} ({len(out)} of {round_ * batch} drawn ended "
                 f"within its {limit} rows, {n} needed); a higher --temperature ends more")
     return out[:n]
@@ -102,7 +108,8 @@ def teacher_samples(
         for k, (name, count) in enumerate(counts.items()):
             if count == 0:
                 continue
-            got = _draw(model, count, temperature, derive_seed(seed, 11, index, k),
+            base = derive_seed(seed, 11, index, k)
+            got = _draw(model, count, temperature, lambda r, base=base: derive_seed(base, r),
                         min(batch, max(count, 50)))
             parts[name][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[name][1].extend([index] * len(got))
@@ -111,4 +118,50 @@ def teacher_samples(
     return LabelledSet(
         classes,
         *(LabelledSplit(sk, np.asarray(lab, dtype=np.int64)) for sk, lab in parts.values()),
+    )
+
+
+def drawer_samples(
+    model: SketchRNN,
+    per_class: int,
+    *,
+    guidance: Sequence[float],
+    valid_per_class: int = 100,
+    temperature: float = 1.0,
+    seed: int = 0,
+    batch: int = 500,
+    raw: bool = False,
+    on_class: Callable[[int, int, str], None] | None = None,
+) -> LabelledSet:
+    """A class-conditional drawer's own samples as a labelled set, as
+    :func:`teacher_samples` makes of teachers: ``per_class`` train and ``valid_per_class``
+    validation sketches of every class of ``model``, from a blank page (z from its latent
+    bank where it has one), class ``k`` at class guidance ``guidance[k]`` against its
+    mean-class model (0: plain; ``classes.class_guidance`` gives a model's own weights).
+    Round ``r`` of split ``j`` of class ``k`` is seeded by ``(seed, 11, k, j, r)``."""
+    if per_class < 1 or valid_per_class < 1:
+        raise InputError("--per-class and --valid-per-class must be positive")
+    classes = model.config.classes
+    if not classes:
+        raise InputError("--drawer: the model has no classes (a labelled set needs a "
+                         "class-conditional model, such as default)")
+    if len(guidance) != len(classes):
+        raise InputError(f"--guidance: {len(guidance)} weights for {len(classes)} classes")
+    guide = bind_mean_class(model) if any(guidance) else None
+    parts: dict[str, tuple[list[np.ndarray], list[int]]] = {"train": ([], []),
+                                                           "valid": ([], [])}
+    for k, name in enumerate(classes):
+        one = bind_class(model, k)
+        for j, (split, count) in enumerate((("train", per_class), ("valid", valid_per_class))):
+            got = _draw(one, count, temperature,
+                        lambda r, k=k, j=j: derive_seed(seed, 11, k, j, r), batch,
+                        guide=guide, guidance=float(guidance[k]))
+            parts[split][0].extend(got if raw else [quickdraw_style(s) for s in got])
+            parts[split][1].extend([k] * len(got))
+        if on_class is not None:
+            on_class(k + 1, len(classes), name)
+    return LabelledSet(
+        tuple(classes),
+        *(LabelledSplit(sk, np.asarray(lab, dtype=np.int64)) for sk, lab in parts.values()),
+        LabelledSplit([], np.zeros(0, dtype=np.int64)),
     )
