@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vinci_cli.errors import ModelFormatError
 from vinci_cli.model.ideas import sample_ideas
 from vinci_cli.model.sampling import decoder_view
 from vinci_cli.model.scoring import sketch_nll
@@ -139,8 +140,9 @@ def random_labels(model: SketchRNN, n: int, rng: np.random.Generator) -> list[in
 CLASS_GUIDANCE = "class_guidance"
 """The metadata key of a class-conditional model's own class-guidance weight per class
 (``{class: w}``; a bound one-class model inherits it), chosen by
-``benchmarks/drawer_guidance.py``: guidance helps classes that are confused with each
-other and hurts those drawn as many similar strokes (docs/pretrain.md, "Class guidance")."""
+``benchmarks/drawer_recognised.py --choose-guidance``: guidance helps classes that are
+confused with each other and hurts those drawn as many similar strokes (docs/pretrain.md,
+"Class guidance")."""
 
 
 def class_guidance(model: SketchRNN, labels: Any, default: float) -> list[float]:
@@ -149,8 +151,6 @@ def class_guidance(model: SketchRNN, labels: Any, default: float) -> list[float]
     indices of a class-conditional model (one per sketch); a bound one-class model takes one
     ``labels`` entry per sketch too (any value), its own class for all. ModelFormatError
     names the metadata when it is not a map of class names to numbers >= 0."""
-    from vinci_cli.errors import ModelFormatError
-
     table = model.metadata.get(CLASS_GUIDANCE)
     names = ([model.config.classes[int(k)] for k in labels] if model.config.classes
              else [model.metadata.get("class")] * len(labels))
