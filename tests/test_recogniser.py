@@ -357,6 +357,45 @@ def test_training_is_seeded_and_resume_equals_uninterrupted(tmp_path: Path) -> N
                  resume=True)
 
 
+def test_ema_update_warms_up_then_follows_its_decay() -> None:
+    net, average = torch.nn.BatchNorm1d(3), torch.nn.BatchNorm1d(3)
+    with torch.no_grad():
+        net.weight.fill_(2.0)
+        net.running_mean.fill_(1.0)
+        net.num_batches_tracked.fill_(7)
+    rt.ema_update(average, net, 0.99, 0)  # d = min(0.99, 1/10)
+    assert torch.allclose(average.weight, torch.full((3,), 0.1 * 1.0 + 0.9 * 2.0))
+    assert torch.allclose(average.running_mean, torch.full((3,), 0.9))
+    assert int(average.num_batches_tracked) == 7
+    before = average.weight.clone()
+    rt.ema_update(average, net, 0.5, 10_000)  # d = 0.5
+    assert torch.allclose(average.weight, 0.5 * before + 0.5 * 2.0)
+
+
+def test_the_weight_average_is_saved_and_resumes_exactly(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    config = rt.TrainConfig(**{**_toy_config().__dict__, "ema": 0.9})
+    a = rt.train(data, neg, tmp_path / "a", config)
+    ck = torch.load(tmp_path / "a" / rt.CHECKPOINT, weights_only=True)
+    wa = _weights(a)
+    assert all(torch.equal(wa[k], ck["ema"][k]) for k in wa)  # the average is what is used
+    assert not all(torch.equal(wa[k], ck["net"][k]) for k in wa)  # not the last weights
+    assert a.metadata["training"]["config"]["ema"] == 0.9
+
+    def stop_after_first_epoch(p: rt.Progress) -> None:
+        if p.valid is not None and p.epoch == 1:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        rt.train(data, neg, tmp_path / "c", config, on_progress=stop_after_first_epoch)
+    c = rt.train(data, neg, tmp_path / "c", config, resume=True)
+    wc = _weights(c)
+    assert all(torch.equal(wa[k], wc[k]) for k in wa)
+    assert c.temperature == a.temperature and c.threshold == a.threshold
+    with pytest.raises(InputError, match="ema"):
+        rt.TrainConfig(ema=1.0)
+
+
 def test_quickdraw_names() -> None:
     assert rt.quickdraw_name("antyoga") == "yoga"
     assert rt.quickdraw_name("diving_board") == "diving board"
@@ -364,7 +403,7 @@ def test_quickdraw_names() -> None:
 
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
-                                  "smooth"])
+                                  "smooth", "ema"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -373,13 +412,13 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"],
              "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
              "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
-             "smooth": ["--smooth", "1.5"]}[case]
+             "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
-            "smooth": "--smooth"}[case]
+            "smooth": "--smooth", "ema": "--ema"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -416,12 +455,14 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  str(tmp_path), "-o", str(tmp_path / "o"), "--per-class", "7",
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
                                  "--jitter-scribbles", "--none-classes",
-                                 "--balance-sources", "--order-channel", "--smooth", "0.5"])
+                                 "--balance-sources", "--order-channel", "--smooth", "0.5",
+                                 "--ema", "0.99"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert config.augment == rt.Augment(smooth=0.5)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
+    assert config.ema == 0.99
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])

@@ -66,6 +66,9 @@ def train(
     smooth: Annotated[float | None, typer.Option(
         help="Probability of smoothing a training drawing's strokes once (teacher strokes "
         "are jaggier than people's). [default: 0]")] = None,
+    ema: Annotated[float | None, typer.Option(
+        help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
+        "instead of the last weights; 0 is off. [default: 0]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -112,7 +115,8 @@ def train(
         raise InputError(f"--style/--channels/--hidden: {exc}") from None
     given: dict[str, Any] = {
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
-        "none_classes": none_classes or None, "balance_sources": balance_sources or None}
+        "none_classes": none_classes or None, "balance_sources": balance_sources or None,
+        "ema": ema}
     if smooth is not None:
         try:
             given["augment"] = rt.Augment(smooth=smooth)
@@ -121,8 +125,9 @@ def train(
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
-    except InputError as exc:  # --epochs is checked above: only --per-class is left
-        raise InputError(f"--per-class: {exc}") from None
+    except InputError as exc:  # --epochs is checked above: --per-class or --ema is left
+        raise InputError(f"--{'ema' if str(exc).startswith('ema') else 'per-class'}: "
+                         f"{exc}") from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers, sources = rt.load_teacher_sources(data)

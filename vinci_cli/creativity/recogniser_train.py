@@ -29,6 +29,7 @@ from: a checkpoint at each epoch end (written atomically) lets ``resume`` contin
 
 from __future__ import annotations
 
+import copy
 import io
 import math
 import time
@@ -143,6 +144,12 @@ class TrainConfig:
     drawing the net sees is "none", so clean human strokes themselves become evidence of
     "none"; telling 240 human classes apart instead makes it learn what tells drawings of
     things apart. Off by default so the recognisers trained before it repeat."""
+    ema: float = 0.0
+    """Decay of an exponential moving average of the weights (Polyak averaging, e.g. 0.999:
+    a horizon of about 1,000 Adam steps), which validation, calibration and the saved net
+    then use instead of the last weights; an average of nearby weights is often steadier
+    on data unlike the training data. 0 keeps the last weights (the recognisers trained
+    before it repeat)."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
@@ -159,6 +166,8 @@ class TrainConfig:
             raise InputError(f"lr must be a positive number, got {self.lr}")
         if not (math.isfinite(self.none_weight) and self.none_weight > 0):
             raise InputError(f"none_weight must be a positive number, got {self.none_weight}")
+        if not 0.0 <= self.ema < 1.0:
+            raise InputError(f"ema must be a decay in [0, 1), got {self.ema}")
 
     def to_json(self) -> dict[str, Any]:
         doc = asdict(self)
@@ -473,6 +482,21 @@ def _metrics(logits: NDArray, y: NDArray, kinds: NDArray, n_cls: int) -> dict[st
     return out
 
 
+@torch.no_grad()
+def ema_update(average: torch.nn.Module, net: torch.nn.Module, decay: float, step: int) -> None:
+    """One step of the moving average of ``net``'s weights and BatchNorm statistics into
+    ``average``: ``a ← d·a + (1 − d)·w`` with ``d = min(decay, (1 + t)/(10 + t))`` at update
+    ``t`` (counted from 0), so the first updates are not pulled towards the initial weights
+    (the warm-up of TensorFlow's ExponentialMovingAverage). Integer buffers (BatchNorm's
+    batch count) are copied."""
+    d = min(decay, (1 + step) / (10 + step))
+    for a, w in zip(average.state_dict().values(), net.state_dict().values(), strict=True):
+        if a.is_floating_point():
+            a.mul_(d).add_(w, alpha=1.0 - d)
+        else:
+            a.copy_(w)
+
+
 def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     buf = io.BytesIO()
     torch.save(state, buf)
@@ -515,6 +539,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         net.to(dev)
         opt = torch.optim.Adam(net.parameters(), lr=config.lr)
         start, history, wall = 0, [], 0.0
+        # the moving average of the weights (config.ema); the net in use when it is on
+        average = copy.deepcopy(net) if config.ema > 0 else None
         if resume:
             ck_path = out / CHECKPOINT
             if not ck_path.is_file():
@@ -532,9 +558,12 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
             net.load_state_dict(ck["net"])
             opt.load_state_dict(ck["opt"])
             start, history, wall = int(ck["epoch"]), list(ck["history"]), float(ck["wall_s"])
+            if average is not None:
+                average.load_state_dict(ck["ema"])
         xv, yv, kv = _validation(data, negatives, config)
         items = _Items(data.train.sketches, negatives.train, config)
         bs = config.batch_size
+        used = average if average is not None else net
         weight = torch.ones(n_cls + n_none, device=dev)
         weight[n_cls:] = config.none_weight
         for epoch in range(start, config.epochs):
@@ -559,21 +588,24 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
+                if average is not None:
+                    ema_update(average, net, config.ema, epoch * batches + b)
                 total += loss.item()
                 if on_progress:
                     on_progress(Progress(epoch + 1, config.epochs, b + 1, batches, loss.item()))
             stats = {"epoch": epoch + 1, "train_loss": total / batches,
-                     **_metrics(_logits(net, xv, dev), yv, kv, n_cls)}
+                     **_metrics(_logits(used, xv, dev), yv, kv, n_cls)}
             wall += time.perf_counter() - t0
             history.append(stats)
             _save_checkpoint(out / CHECKPOINT, {
                 "format": CHECKPOINT_FORMAT, "config": config.to_json(), "epoch": epoch + 1,
                 "net": net.state_dict(), "opt": opt.state_dict(), "history": history,
-                "wall_s": wall})
+                "wall_s": wall,
+                **({"ema": average.state_dict()} if average is not None else {})})
             if on_progress:
                 on_progress(Progress(epoch + 1, config.epochs, batches, batches,
                                      stats["train_loss"], stats))
-        logits = _logits(net, xv, dev)
+        logits = _logits(used, xv, dev)
         temperature = fit_temperature(logits, yv, n_cls)
         probs = softmax_t(logits, temperature, n_cls)
         threshold = choose_threshold(probs, yv, kv == HUMAN, n_cls)
@@ -599,7 +631,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 "none_label": NONE,
             },
         }
-        rec = Recogniser(net.cpu(), data.classes, temperature, threshold, meta,
+        rec = Recogniser(used.cpu(), data.classes, temperature, threshold, meta,
                          none_outputs=n_none)
         rec.save(out)
         return rec
