@@ -9,6 +9,7 @@ per training seed, and their mean.
         [--temperature T]       # train the drawer's density at the τ it is used at
         [--candidates K]        # learn each start's best of K drawings (expert iteration)
         [--learn ideas]         # learn which class to draw from each start, drawer frozen
+        [--guided]              # every drawer draws at its own class-guidance weights
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -49,6 +50,9 @@ def main() -> None:
     ap.add_argument("--fit-sharpness", type=float, default=1.0,
                     help="k of the idea policy's fit prior softmax(k f) (vinci finetune "
                     "--fit-sharpness)")
+    ap.add_argument("--guided", action="store_true",
+                    help="draw every class at the drawer's own guidance weight, in training "
+                    "(vinci finetune --guided) and for every drawer in the battery")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -77,7 +81,7 @@ def main() -> None:
                              temperature=args.temperature, candidates=args.candidates,
                              learn=args.learn, ideas_learning_rate=args.ideas_lr,
                              diversity_per_start=args.diversity_per_start,
-                             fit_sharpness=args.fit_sharpness,
+                             fit_sharpness=args.fit_sharpness, guided=args.guided,
                              eval_shapes=battery_starts("A") if args.eval_every else ())
         t0 = time.perf_counter()
 
@@ -98,8 +102,10 @@ def main() -> None:
         model_dir = out / f"seed-{seed}" / "drawer"
         tuned.save(model_dir)
         _, pics, rows, t_battery = against_the_drawer(
-            subjects.parse_model_subject(f"{model_dir}@0.5"), args.also, seed,
-            args.responses, cfg.max_len, judge, out / f"seed-{seed}" / "report")
+            subjects.parse_model_subject(f"{model_dir}@0.5")._replace(
+                guidance=None if args.guided else 0.0), args.also, seed,
+            args.responses, cfg.max_len, judge, out / f"seed-{seed}" / "report",
+            guidance=None if args.guided else 0.0)
         rows[0]["name"] = "fine-tuned τ 0.5"
         per_seed.append(rows)
         kept = tuned.metadata.get("finetune_selected")

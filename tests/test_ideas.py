@@ -159,6 +159,35 @@ def test_learning_ideas_moves_the_choice_to_what_pays(drawer, monkeypatch):
     assert np.abs(got - idea_probs(held.ideas, f)[1]).max() > 0.1  # not the k = 1 prior
 
 
+def test_guided_ideas_draw_each_class_at_its_own_weight(drawer, monkeypatch):
+    import vinci_cli.rl.finetune as rf
+    import vinci_cli.rl.ideas as ri
+    from vinci_cli.model.classes import DEFAULT_GUIDANCE, class_guidance
+
+    seen: list[dict] = []
+
+    def spy(model, n, seed_strokes, labels, **kw):
+        seen.append({"labels": list(labels), **kw})
+        return _marked(model, n, seed_strokes, labels)
+
+    monkeypatch.setattr(ri, "sample", spy)
+    monkeypatch.setattr(rf, "sample", spy)  # the evaluation's
+    base = dict(learn="ideas", reward="black-pixels", steps=2, batch=4,
+                seed_shapes=("blank", "circle"), eval_every=1, eval_shapes=("circle",),
+                eval_samples=2)
+    learn_ideas(drawer, FinetuneConfig(**base, guided=True))
+    assert len(seen) == 2 + 3  # two updates, three evaluations (before, after each)
+    for call in seen:
+        assert call["guide"] is not None and not call["guide"].config.classes
+        assert call["guidance"] == class_guidance(drawer, call["labels"], DEFAULT_GUIDANCE)
+    assert len({w for call in seen for w in call["guidance"]}) > 1  # per class, not one w
+    seen.clear()
+    learn_ideas(drawer, FinetuneConfig(**base))
+    assert all(call["guide"] is None and call["guidance"] == 0.0 for call in seen)
+    with pytest.raises(FieldError, match="guided"):
+        FinetuneConfig(guided=True)  # learn = drawer trains the unguided density
+
+
 @pytest.mark.parametrize("given,field", [({"learn": "brain"}, "learn"),
                                          ({"learn": "ideas", "candidates": 4}, "candidates"),
                                          ({"ideas_learning_rate": 0.0}, "ideas_learning_rate"),
@@ -181,6 +210,12 @@ def test_cli_learns_ideas_into_a_model_that_draws(tmp_path, runner):
     res = runner.invoke(app, ["draw", "--model", str(out), "--seed-shape", "circle",
                               "--max-len", "6", "-o", str(tmp_path / "d.json"), "--seed", "0"])
     assert res.exit_code == 0, res.stderr
+    res = runner.invoke(app, ["finetune", "--learn", "ideas", "--guided", "--reward",
+                              "black-pixels", "--steps", "1", "--batch", "2", "--max-len", "4",
+                              "--seed-shape", "circle", "--threads", "1", "-o",
+                              str(tmp_path / "guided")])
+    assert res.exit_code == 0, res.stderr
+    assert load_model(str(tmp_path / "guided")).metadata["finetune"]["guided"] is True
     res = runner.invoke(app, ["finetune", "--learn", "brain", "-o", str(tmp_path / "x")])
     assert res.exit_code == 2 and "learn" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

@@ -84,6 +84,10 @@ def register(app: typer.Typer) -> None:
             "--fit-sharpness", help=field_help(
                 FinetuneConfig, "fit_sharpness",
                 "k of the idea policy's start and anchor, softmax(k * fit)."))] = None,
+        guided: Annotated[bool | None, typer.Option(
+            "--guided/--plain", help=field_help(
+                FinetuneConfig, "guided", "Draw each class at the drawer's own class-guidance "
+                "weight, as vinci draw does (with --learn ideas)."))] = None,
         candidates: Annotated[int | None, typer.Option(
             "--candidates", min=1, help=field_help(
                 FinetuneConfig, "candidates",
@@ -118,6 +122,7 @@ def register(app: typer.Typer) -> None:
                  "temperature": temperature, "candidates": candidates, "learn": learn,
                  "ideas_learning_rate": ideas_learning_rate,
                  "diversity_per_start": diversity_per_start, "fit_sharpness": fit_sharpness,
+                 "guided": guided,
                  "eval_shapes": _eval_shapes(eval_shape, battery and bool(eval_every))}
         config = _config(config_file, {k: v for k, v in given.items() if v is not None})
         if threads is not None:

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from vinci_cli.creativity.items import Item
 from vinci_cli.errors import InputError, VinciError
 from vinci_cli.model import store
-from vinci_cli.model.classes import choose_labels, class_guidance
+from vinci_cli.model.classes import DEFAULT_GUIDANCE, choose_labels, class_guidance
 from vinci_cli.model.sampling import sample
 from vinci_cli.rewards.registry import load_reward
 from vinci_cli.rl import trainer
@@ -32,13 +32,6 @@ from vinci_cli.sketch.strokes import as_stroke3
 
 DEFAULT_TEMPERATURE = 0.5
 """Sampling temperature of a model subject given without ``@T``."""
-DEFAULT_GUIDANCE = 1.0
-"""Class guidance of a subject whose ``guidance`` is ``None`` (``vinci draw`` without
-``--guidance``) when its model has classes and no weight of its own for the class
-(``classes.class_guidance``): the embedded drawer's blank-page drawings are recognised as
-their class most often at w 1 over all classes (docs/pretrain.md, "Class guidance"). The
-battery, the creativity rewards and the agents keep w 0 (plain sampling, ``Subject``'s
-default), the baselines their figures were measured against."""
 SEARCH_REWARD = "creative"
 """The reward a ``bestK:`` subject tests its candidates with (recognisable and novel, judged
 by the embedded recogniser; docs/creativity.md)."""

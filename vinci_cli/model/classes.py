@@ -24,6 +24,15 @@ from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import SketchRNN
 from vinci_cli.sketch.strokes import as_stroke3
 
+DEFAULT_GUIDANCE = 1.0
+"""Class guidance of a subject whose ``guidance`` is ``None`` (``vinci draw`` without
+``--guidance``) when its model has classes and no weight of its own for the class
+(``classes.class_guidance``): the embedded drawer's blank-page drawings are recognised as
+their class most often at w 1 over all classes (docs/pretrain.md, "Class guidance"). The
+battery, the creativity rewards and the agents keep w 0 (plain sampling, ``Subject``'s
+default), the baselines their figures were measured against, unless asked (``FinetuneConfig.
+guided``)."""
+
 
 def has_classes(model: SketchRNN) -> bool:
     return bool(model.config.classes)

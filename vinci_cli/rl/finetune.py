@@ -33,7 +33,7 @@ import torch
 from torch import Tensor
 
 from vinci_cli.errors import FieldError
-from vinci_cli.model.classes import choose_labels, has_classes
+from vinci_cli.model.classes import DEFAULT_GUIDANCE, choose_labels, class_guidance, has_classes
 from vinci_cli.model.mixture import offset_log_density, temper
 from vinci_cli.model.sampling import decoder_view, sample
 from vinci_cli.model.sketch_rnn import SketchRNN
@@ -110,6 +110,12 @@ class FinetuneConfig:
     "ideas"``; ``f`` the seed's per-step log-likelihood per class). At 1 the best-fitting
     class holds only 7–17 % of it on the battery's figures (near uniform), so a policy starts
     far from the drawer's own choice, the best fit; k 4 gives it 22–72 %, the same ranking."""
+    guided: bool = False
+    """Draw each class at the model's own class-guidance weight (``classes.class_guidance``,
+    :data:`~vinci_cli.model.classes.DEFAULT_GUIDANCE` where it has none), as ``vinci draw``
+    draws, in training and in the evaluation (``learn = "ideas"`` only: guided drawings
+    are not samples of the drawer's own density, which ``learn = "drawer"`` trains). Off:
+    plain sampling, as the runs before it."""
     candidates: int = 1
     """K > 1: *distil generate-and-test* instead of REINFORCE's centred reward. Each of the
     ``batch`` starts gets K candidate drawings; the one scoring best (reward plus the rarity
@@ -137,6 +143,9 @@ class FinetuneConfig:
         if self.learn not in LEARN:
             raise FieldError("finetune", "learn", f"must be one of {', '.join(LEARN)}, got "
                              f"{self.learn!r}")
+        if self.guided and self.learn != "ideas":
+            raise FieldError("finetune", "guided", "guided drawings are not the drawer's own "
+                             "density; guidance is for learn = ideas")
         if self.learn == "ideas" and self.candidates != 1:
             raise FieldError("finetune", "candidates", "best-of-K distils into the drawer; "
                              "with learn = ideas it must be 1")
@@ -349,13 +358,14 @@ def _labels(policy: SketchRNN, which: list[int], fitted: list[int | None],
 @torch.no_grad()
 def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
               fitted: list[int | None], config: FinetuneConfig, n_classes: int,
-              choose: Callable[[list[int], np.random.Generator], list[int] | None] | None = None
-              ) -> float:
+              choose: Callable[[list[int], np.random.Generator], list[int] | None] | None = None,
+              guide: SketchRNN | None = None) -> float:
     """Mean reward (with the class-rarity bonus among these drawings alone) of
     ``eval_samples`` drawings per held-out start at the evaluation temperature, drawn with
     the same noise every time (common random numbers, so two evaluations differ by the
     policy, not by luck). ``choose(which, rng)``: the drawings' classes (default: each
-    start's fitted class, a random one on a blank page)."""
+    start's fitted class, a random one on a blank page). ``guide``: draw each class at the
+    model's own guidance weight against it (``FinetuneConfig.guided``)."""
     which = [k for k in range(len(starts)) for _ in range(config.eval_samples)]
     chosen = [starts[k] for k in which]
     rng = make_rng(derive_seed(config.seed, 7, 1))
@@ -363,7 +373,9 @@ def _evaluate(policy: SketchRNN, reward: Any, starts: list[np.ndarray],
               else _labels(policy, which, fitted, rng))
     drawn = sample(policy, len(which), seed_strokes=chosen, temperature=config.eval_temperature,
                    max_len=config.max_len, labels=labels,
-                   generator=torch_generator(derive_seed(config.seed, 7)))
+                   generator=torch_generator(derive_seed(config.seed, 7)), guide=guide,
+                   guidance=0.0 if guide is None else class_guidance(policy, labels,
+                                                                      DEFAULT_GUIDANCE))
     scores, names = reward.score_each(drawn, [len(x) for x in chosen])
     bonus, _ = scoped_rarity_bonus(names, _scopes(which, config), {}, n_classes, 0.0)
     return float(np.mean(scores) + config.diversity_weight * bonus.mean())

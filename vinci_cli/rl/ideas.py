@@ -28,7 +28,13 @@ import numpy as np
 import torch
 
 from vinci_cli.errors import FieldError
-from vinci_cli.model.classes import class_fits, has_classes
+from vinci_cli.model.classes import (
+    DEFAULT_GUIDANCE,
+    bind_mean_class,
+    class_fits,
+    class_guidance,
+    has_classes,
+)
 from vinci_cli.model.ideas import IdeaPolicy, idea_logits, sample_ideas
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn import SketchRNN
@@ -64,6 +70,11 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
     prior = torch.log_softmax(config.fit_sharpness * fits, -1)  # π_0 = softmax(k·f)
     held_out = [seed_spec(s) for s in config.eval_shapes] if config.eval_every else []
     held_fits = class_fits(drawer, held_out) if held_out else np.zeros((0, n_classes))
+    # guided: every class at the drawer's own weight against its mean-class decoder
+    guide = bind_mean_class(drawer) if config.guided else None
+
+    def weights(labels: list[int]) -> float | list[float]:
+        return 0.0 if guide is None else class_guidance(drawer, labels, DEFAULT_GUIDANCE)
 
     def current() -> IdeaPolicy:
         return IdeaPolicy(bias.detach().float().numpy().copy(),
@@ -73,7 +84,8 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
         policy = current()
         return _evaluate(drawer, reward, held_out, [None] * len(held_out), config, n_classes,
                          lambda which, rng: sample_ideas(policy, held_fits[which],
-                                                         rng.random(len(which))))
+                                                         rng.random(len(which))),
+                         guide)
 
     best = (-math.inf, 0, current())
     if config.eval_every:
@@ -92,7 +104,7 @@ def learn_ideas(model: SketchRNN, config: FinetuneConfig,
             z = drawer.latents.pick(u, torch.tensor(labels)).numpy()
         drawn = sample(drawer, len(which), seed_strokes=[seeds[i] for i in which],
                        temperature=config.temperature, max_len=config.max_len, z=z,
-                       labels=labels, generator=gen)
+                       labels=labels, generator=gen, guide=guide, guidance=weights(labels))
         scores, names = reward.score_each(drawn, [len(seeds[i]) for i in which])
         bonus, counts = scoped_rarity_bonus(names, _scopes(which, config), counts, n_classes,
                                             config.diversity_decay)
