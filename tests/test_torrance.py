@@ -372,6 +372,8 @@ def test_partly_failed_run_still_writes_the_report(runner, tmp_path, monkeypatch
         (["--model", "x", "--responses", "0"], "--responses must be at least 1"),
         (["--model", "x@-1"], "temperature must be > 0"),
         ([], "give at least one subject"),
+        (["--model", "x", "--guidance", "-1"], "--guidance must be a number >= 0 or 'own'"),
+        (["--model", "x", "--guidance", "lots"], "--guidance must be a number >= 0 or 'own'"),
     ],
 )
 def test_cli_bad_input_is_one_line_exit_2(runner, tmp_path, args, needle) -> None:
@@ -550,6 +552,24 @@ def test_help_shows_the_engine_defaults(runner) -> None:
 
 @pytest.mark.shared
 @needs_models
+def test_cli_guidance_draws_the_model_subjects_guided_and_says_so(runner, tmp_path) -> None:
+    import json
+
+    docs = {}
+    for w in ("own", "0"):
+        out = tmp_path / f"rep-{w}"
+        res = _cli(runner, "torrance", "-o", str(out), "--model", "default@0.5",
+                   "--guidance", w, "--item", "construction", "-n", "2", "--max-len", "12",
+                   "--reference", "none", "--no-png", "--seed", "3")
+        assert res.exit_code == 0, res.stderr
+        docs[w] = json.loads((out / "scores.json").read_text())
+    subject = docs["own"]["subjects"][0]
+    assert subject["name"] == "default@0.5 w=own" and subject["guidance"] == "own"
+    assert docs["0"]["subjects"][0]["guidance"] == 0.0
+    assert [r["strokes"] for r in docs["own"]["responses"]] != [
+        r["strokes"] for r in docs["0"]["responses"]]
+
+
 def test_cli_run_prints_a_summary_line_and_the_composite_note(runner, tmp_path) -> None:
     out = tmp_path / "rep"
     args = _run_args(out)

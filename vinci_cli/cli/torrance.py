@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -35,6 +36,21 @@ def _list_items(form: str | None) -> None:
     for name, (item, fs) in rows.items():
         table.add_row(name, item.activity, "/".join(fs), item.description)
     console.print(table)
+
+
+def _guidance(text: str) -> float | None:
+    """``--guidance``: ``own`` → ``None`` (each class's own weight), else a number >= 0."""
+    from vinci_cli.errors import InputError
+
+    if text.strip().lower() == "own":
+        return None
+    try:
+        w = float(text)
+    except ValueError:
+        w = math.nan
+    if not (math.isfinite(w) and w >= 0):
+        raise InputError(f"--guidance must be a number >= 0 or 'own', got {text!r}")
+    return w
 
 
 def register(app: typer.Typer) -> None:
@@ -102,6 +118,12 @@ def register(app: typer.Typer) -> None:
             float | None,
             typer.Option("--temperature", "-t", help="Sampling temperature of model subjects "
                          "without @T.", show_default=SHOWN_DEFAULTS["temperature"]),
+        ] = None,
+        guidance: Annotated[
+            str | None,
+            typer.Option("--guidance", metavar="W|own", help="Class guidance of the model "
+                         "subjects with classes: a weight >= 0, or 'own' for each class's "
+                         "own weight, as vinci draw draws.", show_default="0 (plain)"),
         ] = None,
         item: Annotated[
             list[str] | None,
@@ -205,6 +227,10 @@ def register(app: typer.Typer) -> None:
         items = select_items(item, run.form)
         t_default = {} if temperature is None else {"temperature": temperature}
         subjects = [subj.parse_model_subject(m, **t_default) for m in model or []]
+        if guidance is not None:
+            w = _guidance(guidance)
+            subjects = [s._replace(name=f"{s.name} w={guidance.strip()}", guidance=w)
+                        for s in subjects]
         for a in agent or []:
             if not a.is_dir():
                 raise InputError(f"--agent {a}: no such run directory")

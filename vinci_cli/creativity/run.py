@@ -421,8 +421,10 @@ def run_battery(
         ],
         "subjects": [
             {"name": s.name, "kind": s.kind, "spec": s.spec, "temperature": s.temperature,
+             **({"guidance": "own" if getattr(r, "own_guidance", False) else s.guidance}
+                if s.kind == "model" else {}),
              **pop["subjects"][s.name]}
-            for s in subjects
+            for s, r in zip(subjects, responders, strict=True)
         ],
         "norms": pop["norms"],
         "responses": pop["responses"],
