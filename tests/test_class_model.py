@@ -116,6 +116,15 @@ def test_a_class_models_bank_shares_its_matrices_and_scores_alike() -> None:
     inc, first = IncrementalScorer(bound, dtype=torch.float64), sketches[0]
     total = sum(inc.score(row)[:, 0] for row in first) + inc.end_nll()[:, 0]
     np.testing.assert_allclose(total / (len(first) + 1), shared.nll([first])[:, 0], rtol=1e-9)
+    # the bank keeps copies, not the models: the bound class models can be freed
+    import gc
+    import weakref
+
+    refs = [weakref.ref(m) for m in bound]
+    del bound, inc, stacked, mixed
+    gc.collect()
+    assert all(r() is None for r in refs) and len(shared) == 3
+    assert np.isfinite(shared.nll(sketches)).all()
 
 
 def test_class_config_round_trips(tmp_path) -> None:

@@ -141,20 +141,23 @@ class ScoringBank:
         max_stack: int = 4,
         share_matrices: bool = True,
     ) -> None:
-        self.models: list[SketchRNN] = [models] if isinstance(models, SketchRNN) else list(models)
-        if not self.models:
+        # The models are not kept: the groups hold what scoring needs (one copy of shared
+        # matrices), so the bound class models of ``all_classes`` can be freed.
+        models = [models] if isinstance(models, SketchRNN) else list(models)
+        if not models:
             raise ValueError("sketch_nll needs at least one model")
-        if any(m.config.classes for m in self.models):
+        self.n_models = len(models)
+        if any(m.config.classes for m in models):
             raise ValueError("a class-conditional model is scored one class at a time: "
                              "give MODEL:CLASS (e.g. default:sheep)")
         self.batch_size = int(batch_size)
         groups: dict[tuple, list[int]] = {}
-        for i, m in enumerate(self.models):
+        for i, m in enumerate(models):
             groups.setdefault(_group_key(m), []).append(i)
         with torch.no_grad():
             self.groups = []
             for idx in groups.values():
-                members = [self.models[i] for i in idx]
+                members = [models[i] for i in idx]
                 if share_matrices and len(idx) > 1 and _shared_matrices(members):
                     # one matrix for all: a single GEMM a step, however many models
                     self.groups.append(_build_group(members, idx, dtype, shared=True))
@@ -164,17 +167,17 @@ class ScoringBank:
                 for k in range(0, len(idx), max_stack):
                     chunk = idx[k : k + max_stack]
                     self.groups.append(
-                        _build_group([self.models[i] for i in chunk], chunk, dtype))
+                        _build_group([models[i] for i in chunk], chunk, dtype))
 
     def __len__(self) -> int:
-        return len(self.models)
+        return self.n_models
 
     @torch.no_grad()
     def nll(self, sketches: Any) -> np.ndarray:
         """Per-step NLL ``(n_models, n_sketches)`` of stroke-3 pixel sketches (float64)."""
         # SketchRecord-like objects are scored by their ``strokes``.
         sk = [check_finite(as_stroke3(getattr(s, "strokes", s))) for s in _sketch_list(sketches)]
-        out = np.zeros((len(self.models), len(sk)), dtype=np.float64)
+        out = np.zeros((self.n_models, len(sk)), dtype=np.float64)
         if not sk:
             return out
         order = np.argsort([len(s) for s in sk], kind="stable")
