@@ -10,6 +10,7 @@ per training seed, and their mean.
         [--candidates K]        # learn each start's best of K drawings (expert iteration)
         [--learn ideas]         # learn which class to draw from each start, drawer frozen
         [--guided]              # every drawer draws at its own class-guidance weights
+        [--reuse RUN_DIR]       # no training: the battery on RUN_DIR's seed models
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -53,6 +54,9 @@ def main() -> None:
     ap.add_argument("--guided", action="store_true",
                     help="draw every class at the drawer's own guidance weight, in training "
                     "(vinci finetune --guided) and for every drawer in the battery")
+    ap.add_argument("--reuse", type=Path, default=None, metavar="RUN_DIR",
+                    help="no training: load RUN_DIR/seed-S/drawer (an earlier run's) and run "
+                    "the battery only, into --out")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -96,11 +100,15 @@ def main() -> None:
                       f"{st['rarity']:+.2f} kl {st['kl']:+.2f}{held}{kept} "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
-        run = learn_ideas if args.learn == "ideas" else finetune
-        tuned = run(store.load_model("default"), cfg, show)
-        t_train = time.perf_counter() - t0
         model_dir = out / f"seed-{seed}" / "drawer"
-        tuned.save(model_dir)
+        if args.reuse is not None:
+            model_dir = args.reuse / f"seed-{seed}" / "drawer"
+            tuned = store.load_model(str(model_dir))
+        else:
+            run = learn_ideas if args.learn == "ideas" else finetune
+            tuned = run(store.load_model("default"), cfg, show)
+            tuned.save(model_dir)
+        t_train = time.perf_counter() - t0
         _, pics, rows, t_battery = against_the_drawer(
             subjects.parse_model_subject(f"{model_dir}@0.5")._replace(
                 guidance=None if args.guided else 0.0), args.also, seed,
@@ -110,9 +118,10 @@ def main() -> None:
         per_seed.append(rows)
         kept = tuned.metadata.get("finetune_selected")
         kept_s = f", kept update {kept['step']}" if kept else ""
-        block = (f"## seed {seed}\n\n{table(rows)}\n\nfine-tuning {t_train:.0f} s "
-                 f"({cfg.steps} updates x {cfg.batch} starts x {cfg.candidates} drawings"
-                 f"{kept_s}), battery "
+        trained = (f"the model of {model_dir} reused" if args.reuse is not None else
+                   f"fine-tuning {t_train:.0f} s ({cfg.steps} updates x {cfg.batch} starts x "
+                   f"{cfg.candidates} drawings{kept_s})")
+        block = (f"## seed {seed}\n\n{table(rows)}\n\n{trained}, battery "
                  f"{t_battery:.0f} s\n" + "".join(f"picture: {p}\n" for p in pics))
         print(block, flush=True)
         text.append(block)

@@ -91,18 +91,23 @@ def against_the_drawer(agent, also: list[str], seed: int, responses: int, max_le
     0.25 / 0.5 / 1.0 and the ``also`` subjects, judged by ``judge``, surprise under the
     default drawer, originality pooled over the run: the scores document, the grids, the
     subject rows and the seconds it took. ``guidance``: the τ baselines' class guidance
-    (``None``: the drawer's own weight per class; 0: plain, the figures before it). The
-    subjects' order is fixed, so for one seed the τ baselines draw the same responses
-    whichever agent stands first."""
+    (``None``: the drawer's own weight per class, ``default@T w=own``; 0: plain, the
+    figures before it); a guided run also keeps the plain τ baselines, after the guided
+    ones, so the agent is scored against both in one population. The subjects' order is
+    fixed, so for one seed the τ baselines draw the same responses whichever agent stands
+    first."""
     from vinci_cli.creativity import run as battery_run
     from vinci_cli.creativity import subjects
     from vinci_cli.creativity.items import battery
     from vinci_cli.creativity.measures import ScoringConfig
     from vinci_cli.model import store
 
-    people = [agent] + [
-        subjects.parse_model_subject(f"default@{t}")._replace(guidance=guidance)
-        for t in (0.25, 0.5, 1.0)] + [
+    temperatures = (0.25, 0.5, 1.0)
+    plain = [subjects.parse_model_subject(f"default@{t}") for t in temperatures]
+    guided = [] if guidance == 0 else [
+        s._replace(name=f"{s.name} w={'own' if guidance is None else f'{guidance:g}'}",
+                   guidance=guidance) for s in plain]
+    people = [agent] + guided + plain + [
         subjects.parse_model_subject(a) for a in also]
     run = battery_run.BatteryConfig(responses=responses, seed=seed, max_len=max_len)
     t0 = time.perf_counter()
