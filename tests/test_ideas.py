@@ -254,5 +254,5 @@ def test_the_shipped_ideas_config_is_valid():
     root = Path(__file__).resolve().parents[1]
     cfg = _config(root / "configs" / "creative-ideas.toml", {})
     assert cfg.learn == "ideas" and cfg.reward == "creative" and cfg.eval_every == 5
-    assert cfg.diversity_per_start and cfg.kl_weight == 0.2
+    assert cfg.diversity_per_start and cfg.kl_weight == 0.2 and cfg.guided
     assert len(cfg.seed_shapes) == 12 and "circle@160" in cfg.seed_shapes
