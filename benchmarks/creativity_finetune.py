@@ -11,6 +11,7 @@ per training seed, and their mean.
         [--learn ideas]         # learn which class to draw from each start, drawer frozen
         [--guided]              # every drawer draws at its own class-guidance weights
         [--reuse RUN_DIR]       # no training: the battery on RUN_DIR's seed models
+        [--judge RECOGNISER]    # the battery judged by another recogniser
 
 Training starts from a blank page and Form B's figures; the battery is Form B; the
 optional early stopping evaluates on Form A (a held-out form), never on Form B.
@@ -57,6 +58,10 @@ def main() -> None:
     ap.add_argument("--reuse", type=Path, default=None, metavar="RUN_DIR",
                     help="no training: load RUN_DIR/seed-S/drawer (an earlier run's) and run "
                     "the battery only, into --out")
+    ap.add_argument("--judge", type=Path, default=None, metavar="RECOGNISER_DIR",
+                    help="judge the battery by this recogniser instead of the embedded one "
+                    "(the training's reward keeps the embedded one): a judge the agent never "
+                    "saw")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -74,7 +79,7 @@ def main() -> None:
     from vinci_cli.rl.ideas import learn_ideas
 
     out = Path(args.out)
-    judge = RecogniserJudge(load_recogniser())
+    judge = RecogniserJudge(load_recogniser(args.judge))
     starts = battery_starts()
     per_seed, text = [], []
     for seed in args.seeds:
