@@ -62,6 +62,9 @@ def main() -> None:
                     help="judge the battery by this recogniser instead of the embedded one "
                     "(the training's reward keeps the embedded one): a judge the agent never "
                     "saw")
+    ap.add_argument("--reward-opt", action="append", default=[], metavar="KEY=VALUE",
+                    help="an option of the creative reward (vinci finetune --reward-opt), e.g. "
+                    "recogniser=DIR to train against another judge")
     ap.add_argument("--responses", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--also", action="append", default=[])
@@ -70,6 +73,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
+    from vinci_cli.cli.train import parse_options
     from vinci_cli.creativity import subjects
     from vinci_cli.creativity.items import battery_starts
     from vinci_cli.creativity.judge import RecogniserJudge
@@ -83,7 +87,8 @@ def main() -> None:
     starts = battery_starts()
     per_seed, text = [], []
     for seed in args.seeds:
-        cfg = FinetuneConfig(steps=args.steps, batch=args.batch, learning_rate=args.lr,
+        cfg = FinetuneConfig(reward_options=parse_options(args.reward_opt), steps=args.steps,
+                             batch=args.batch, learning_rate=args.lr,
                              kl_weight=args.kl_weight, seed_shapes=starts, seed=seed,
                              eval_every=args.eval_every,
                              diversity_weight=args.diversity_weight,
