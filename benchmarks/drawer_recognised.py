@@ -46,9 +46,14 @@ import numpy as np
 import torch
 
 from vinci_cli.creativity.recogniser import load_recogniser
-from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
 from vinci_cli.fileio import write_bytes
-from vinci_cli.model.classes import CLASS_GUIDANCE, bind_class, bind_mean_class, class_guidance
+from vinci_cli.model.classes import (
+    CLASS_GUIDANCE,
+    DEFAULT_GUIDANCE,
+    bind_class,
+    bind_mean_class,
+    class_guidance,
+)
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.sketch_rnn_js import read_gen_json
 from vinci_cli.model.store import load_model

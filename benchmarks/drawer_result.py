@@ -32,8 +32,7 @@ import numpy as np
 import torch
 
 from vinci_cli.creativity.recogniser import load_recogniser
-from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
-from vinci_cli.model.classes import bind_class, bind_mean_class, class_guidance
+from vinci_cli.model.classes import DEFAULT_GUIDANCE, bind_class, bind_mean_class, class_guidance
 from vinci_cli.model.pretrain_data import pad_batch
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import sketch_nll

@@ -44,8 +44,13 @@ def main() -> None:
 
     from vinci_cli.creativity.items import battery, battery_starts
     from vinci_cli.creativity.recogniser import load_recogniser
-    from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
-    from vinci_cli.model.classes import bind_mean_class, choose_labels, class_guidance, fit_labels
+    from vinci_cli.model.classes import (
+        DEFAULT_GUIDANCE,
+        bind_mean_class,
+        choose_labels,
+        class_guidance,
+        fit_labels,
+    )
     from vinci_cli.model.latents import fit_from_labelled
     from vinci_cli.model.sampling import SEED_EPSILON, sample
     from vinci_cli.model.store import load_model

@@ -77,7 +77,7 @@ def drawings(seed: SketchRecord, n: int, models: Sequence[str] = (), agent: Path
     blank page and the best-fitting class of a seed. ``guidance`` samples them with class
     guidance (``sampling.sample(guide=)``) against their mean-class model; ``None`` is the
     model's own weight for each class (``classes.class_guidance``), else
-    :data:`~vinci_cli.creativity.subjects.DEFAULT_GUIDANCE`, for a model with classes, 0 for
+    :data:`~vinci_cli.model.classes.DEFAULT_GUIDANCE`, for a model with classes, 0 for
     one without (0 turns it off).
 
     A progress bar on a terminal's stderr; otherwise one summary line there when done."""

@@ -156,10 +156,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Sample teacher decoders (or a class-conditional drawer's own classes) into a
         labelled set for distillation (vinci pretrain --data) or a recogniser."""
-        from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
         from vinci_cli.device import resolve_device
         from vinci_cli.model import store
-        from vinci_cli.model.classes import class_guidance
+        from vinci_cli.model.classes import DEFAULT_GUIDANCE, class_guidance
         from vinci_cli.model.distill import drawer_samples, teacher_samples
         from vinci_cli.sketch.labelled import save_labelled
 

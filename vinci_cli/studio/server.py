@@ -31,10 +31,15 @@ from vinci_cli import limits
 from vinci_cli.creativity.items import Item, battery, find_item
 from vinci_cli.creativity.measures import ScoringConfig, builds_on_seed, premature_closure
 from vinci_cli.creativity.recogniser import load_recogniser
-from vinci_cli.creativity.subjects import DEFAULT_GUIDANCE
 from vinci_cli.errors import InputError, VinciError, describe_error, one_line
 from vinci_cli.model import store as model_store
-from vinci_cli.model.classes import all_classes, class_guidance, fit_labels, random_labels
+from vinci_cli.model.classes import (
+    DEFAULT_GUIDANCE,
+    all_classes,
+    class_guidance,
+    fit_labels,
+    random_labels,
+)
 from vinci_cli.model.sampling import sample
 from vinci_cli.model.scoring import ScoringBank
 from vinci_cli.seeding import make_rng, torch_generator
