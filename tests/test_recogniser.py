@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -403,7 +404,7 @@ def test_quickdraw_names() -> None:
 
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
-                                  "smooth", "ema"])
+                                  "smooth", "ema", "human-repeats"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -412,13 +413,14 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "style": ["--style", "fancy"], "none-weight": ["--none-weight", "0"],
              "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
              "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
-             "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"]}[case]
+             "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"],
+             "human-repeats": ["--human-repeats", "0"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
-            "smooth": "--smooth", "ema": "--ema"}[case]
+            "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -456,13 +458,13 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
                                  "--jitter-scribbles", "--none-classes",
                                  "--balance-sources", "--order-channel", "--smooth", "0.5",
-                                 "--ema", "0.99"])
+                                 "--ema", "0.99", "--human-repeats", "3"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert config.augment == rt.Augment(smooth=0.5)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
-    assert config.ema == 0.99
+    assert config.ema == 0.99 and config.human_repeats == 3
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -556,6 +558,15 @@ def test_training_with_none_classes_saves_and_loads_its_outputs(tmp_path: Path) 
     human = sorted({y for k, _i, y in plan if k == rt.HUMAN})
     assert human == [len(CLASSES) + 1 + j for j in range(len(neg.split.train))]
     assert {y for k, _i, y in plan if k in (rt.SCRIBBLE, rt.PARTIAL)} == {len(CLASSES)}
+    # each human drawing enters an epoch human_repeats times, the rest of the plan as at 1
+    thrice = rt._epoch_plan(data, neg, rt.TrainConfig(**{**config.__dict__,
+                                                         "human_repeats": 3}), make_rng(0))
+    count = Counter(i for k, i, _y in thrice if k == rt.HUMAN)
+    assert set(count) == set(range(len(neg.train))) and set(count.values()) == {3}
+    assert Counter(k for k, _i, _y in thrice) == Counter(
+        {**Counter(k for k, _i, _y in plan), rt.HUMAN: 3 * len(neg.train)})
+    with pytest.raises(InputError, match="human_repeats"):
+        rt.TrainConfig(human_repeats=0)
     rec = rt.train(data, neg, tmp_path / "nc", config)
     n_none = 1 + len(neg.split.train)
     assert rec.none_outputs == n_none and rec.net.out.out_features == len(CLASSES) + n_none

@@ -66,6 +66,9 @@ def train(
     smooth: Annotated[float | None, typer.Option(
         help="Probability of smoothing a training drawing's strokes once (teacher strokes "
         "are jaggier than people's). [default: 0]")] = None,
+    human_repeats: Annotated[int | None, typer.Option(
+        help="Times each human drawing of the training negative classes enters an epoch "
+        "(augmented afresh each time). [default: 1]")] = None,
     ema: Annotated[float | None, typer.Option(
         help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
         "instead of the last weights; 0 is off. [default: 0]")] = None,
@@ -116,7 +119,7 @@ def train(
     given: dict[str, Any] = {
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
         "none_classes": none_classes or None, "balance_sources": balance_sources or None,
-        "ema": ema}
+        "ema": ema, "human_repeats": human_repeats}
     if smooth is not None:
         try:
             given["augment"] = rt.Augment(smooth=smooth)
@@ -125,9 +128,10 @@ def train(
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
-    except InputError as exc:  # --epochs is checked above: --per-class or --ema is left
-        raise InputError(f"--{'ema' if str(exc).startswith('ema') else 'per-class'}: "
-                         f"{exc}") from None
+    except InputError as exc:  # --epochs is checked above; the message names the field
+        field_name = next((f for f in ("ema", "human_repeats") if str(exc).startswith(f)),
+                          "per_class")
+        raise InputError(f"--{field_name.replace('_', '-')}: {exc}") from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers, sources = rt.load_teacher_sources(data)

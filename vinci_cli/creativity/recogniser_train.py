@@ -144,6 +144,11 @@ class TrainConfig:
     drawing the net sees is "none", so clean human strokes themselves become evidence of
     "none"; telling 240 human classes apart instead makes it learn what tells drawings of
     things apart. Off by default so the recognisers trained before it repeat."""
+    human_repeats: int = 1
+    """How many times each human drawing of the training negative classes enters an epoch
+    (each time augmented afresh). At 1 they are about an eighth of an epoch beside 1,500
+    teacher samples a class; more makes the features learnt from people's strokes weigh
+    more against those learnt from the teachers'. 1 is the recognisers trained before it."""
     ema: float = 0.0
     """Decay of an exponential moving average of the weights (Polyak averaging, e.g. 0.999:
     a horizon of about 1,000 Adam steps), which validation, calibration and the saved net
@@ -156,7 +161,7 @@ class TrainConfig:
     """The network's shape and input raster."""
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "per_class", "batch_size"):
+        for name in ("epochs", "per_class", "batch_size", "human_repeats"):
             if getattr(self, name) < 1:
                 raise InputError(f"{name} must be at least 1, got {getattr(self, name)}")
         for name in ("scribbles", "partials", "held_out", "valid_classes", "valid_extra"):
@@ -453,9 +458,10 @@ def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
     if config.none_classes:
         if neg.train_class is None or len(neg.train_class) != len(neg.train):
             raise DataFormatError("none_classes needs the class of every negative drawing")
-        plan += [(HUMAN, i, n_cls + 1 + int(j)) for i, j in enumerate(neg.train_class)]
+        plan += [(HUMAN, i, n_cls + 1 + int(j))
+                 for i, j in enumerate(neg.train_class)] * config.human_repeats
     else:
-        plan += [(HUMAN, i, n_cls) for i in range(len(neg.train))]
+        plan += [(HUMAN, i, n_cls) for i in range(len(neg.train))] * config.human_repeats
     plan += [(PARTIAL, int(i), n_cls)
              for i in rng.integers(len(labels), size=config.partials)]
     plan += [(SCRIBBLE, 0, n_cls)] * config.scribbles
