@@ -158,7 +158,8 @@ def choose(args: argparse.Namespace, subjects: list, counts: dict, classes: tupl
         path = args.into / "config.json"
         doc = json.loads(path.read_text())
         doc["metadata"][CLASS_GUIDANCE] = weights
-        doc["metadata"].setdefault("class_guidance_chosen_by", " ".join(sys.argv))
+        # always the command that chose these weights (a re-choice replaces the old record)
+        doc["metadata"]["class_guidance_chosen_by"] = " ".join(sys.argv)
         write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
         print(f"written into {path}")
 
