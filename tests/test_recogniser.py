@@ -404,7 +404,7 @@ def test_quickdraw_names() -> None:
 
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
-                                  "smooth", "ema", "human-repeats"])
+                                  "smooth", "ema", "human-repeats", "warp"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -414,13 +414,14 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
              "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
              "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"],
-             "human-repeats": ["--human-repeats", "0"]}[case]
+             "human-repeats": ["--human-repeats", "0"], "warp": ["--warp", "0.7"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
-            "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats"}[case]
+            "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats",
+            "warp": "--warp"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -458,10 +459,11 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--channels", "8,16,24,32", "--hidden", "64", "--epochs", "3",
                                  "--jitter-scribbles", "--none-classes",
                                  "--balance-sources", "--order-channel", "--smooth", "0.5",
+                                 "--warp", "0.05",
                                  "--ema", "0.99", "--human-repeats", "3"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
-    assert config.augment == rt.Augment(smooth=0.5)
+    assert config.augment == rt.Augment(smooth=0.5, warp=0.05)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.ema == 0.99 and config.human_repeats == 3
@@ -527,6 +529,31 @@ def test_smoothing_augmentation_smooths_every_stroke_and_is_checked() -> None:
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     with pytest.raises(InputError, match="smooth"):
         rt.Augment(smooth=1.5)
+
+
+def test_warp_bends_within_its_amplitude_and_is_off_by_default() -> None:
+    lines = [np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 20.0]]), np.array([[10.0, 10.0]])]
+    assert all(np.array_equal(a, b) for a, b in zip(rt.warp(lines, 0.0, (1, 1), (0, 0)),
+                                                    lines, strict=True))
+    bent = rt.warp(lines, 0.1, (1.0, 0.5), (0.25, 0.0))
+    assert [len(p) for p in bent] == [3, 1]
+    # side 40; x moves by 4·sin(2π(v + 1/4)), y by 4·sin(2π(u/2)), (u, v) = point / 40
+    u, v = 40.0 / 40, 20.0 / 40
+    want = [40 + 4 * np.sin(2 * np.pi * (v + 0.25)), 20 + 4 * np.sin(2 * np.pi * 0.5 * u)]
+    np.testing.assert_allclose(bent[0][2], want, atol=1e-12)
+    moved = np.abs(np.concatenate(bent) - np.concatenate(lines))
+    assert moved.max() <= 4 + 1e-12 and moved.max() > 1
+    s3 = polylines_to_stroke3(lines)
+    still = {"flip": 0.0, "rotation": 0.0, "aspect": 0.0, "stroke_drop": 0.0, "truncate": 0.0}
+    plain = rt.augment(s3, make_rng(3), rt.Augment(**still))
+    warped = rt.augment(s3, make_rng(3), rt.Augment(**still, warp=0.2))
+    assert not all(np.allclose(a, b) for a, b in zip(plain, warped, strict=True))
+    for seed in range(5):  # off, it draws nothing: the stream of a config without the field
+        a = rt.augment(s3, make_rng(seed), rt.Augment())
+        b = rt.augment(s3, make_rng(seed), rt.Augment(warp=0.0))
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    with pytest.raises(InputError, match="warp"):
+        rt.Augment(warp=0.6)
 
 
 # ----------------------------------------------------------------------------- none classes

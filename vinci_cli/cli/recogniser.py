@@ -69,6 +69,9 @@ def train(
     human_repeats: Annotated[int | None, typer.Option(
         help="Times each human drawing of the training negative classes enters an epoch "
         "(augmented afresh each time). [default: 1]")] = None,
+    warp: Annotated[float | None, typer.Option(
+        help="Largest amplitude of a smooth random bend of each training drawing, a share "
+        "of its size (e.g. 0.05); 0 is off. [default: 0]")] = None,
     ema: Annotated[float | None, typer.Option(
         help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
         "instead of the last weights; 0 is off. [default: 0]")] = None,
@@ -120,11 +123,12 @@ def train(
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
         "none_classes": none_classes or None, "balance_sources": balance_sources or None,
         "ema": ema, "human_repeats": human_repeats}
-    if smooth is not None:
+    aug_kw = {k: v for k, v in (("smooth", smooth), ("warp", warp)) if v is not None}
+    if aug_kw:
         try:
-            given["augment"] = rt.Augment(smooth=smooth)
+            given["augment"] = rt.Augment(**aug_kw)
         except InputError as exc:
-            raise InputError(f"--smooth: {exc}") from None
+            raise InputError(f"--{str(exc).split()[0]}: {exc}") from None
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})

@@ -92,12 +92,19 @@ class Augment:
     strokes are jaggier than people's: a mean turn of 0.91 rad a vertex at τ 1 (0.73 at
     τ 0.4) against 0.68 in people's drawings of other classes; one pass gives 0.61. Off by
     default so the recognisers trained before it repeat."""
+    warp: float = 0.0
+    """Largest amplitude of a smooth bend of the whole drawing (:func:`warp`), as a share of
+    its size: people draw a class with other proportions than its teacher (a rhinoceros
+    longer, a toothbrush thicker), and a bend changes proportions where a rotation or
+    stretch cannot. 0 (off) draws nothing, so the recognisers trained before it repeat."""
 
     def __post_init__(self) -> None:
         for name in ("flip", "stroke_drop", "truncate", "smooth"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"{name} must be a probability in [0, 1], got "
                                  f"{getattr(self, name)}")
+        if not 0.0 <= self.warp <= 0.5:
+            raise InputError(f"warp must be in [0, 0.5], got {self.warp}")
 
 
 @dataclass(frozen=True)
@@ -285,6 +292,28 @@ def transform(lines: Polylines, angle_deg: float, log_aspect: float,
     return [np.asarray(p, dtype=np.float64) @ m.T for p in lines]
 
 
+def warp(lines: Polylines, amplitude: float, cycles: tuple[float, float],
+         phases: tuple[float, float]) -> Polylines:
+    """Bend a drawing smoothly (pure): with ``(u, v)`` a point's place in the drawing's
+    bounding square of side ``L`` (0..1), x moves by ``amplitude·L·sin(2π(cx·v + φx))`` and
+    y by ``amplitude·L·sin(2π(cy·u + φy))`` — a low-frequency cousin of the elastic
+    distortions of Simard et al. (2003), in stroke space so lines stay lines."""
+    pts = [np.asarray(p, dtype=np.float64) for p in lines]
+    if not pts or amplitude == 0:
+        return pts
+    allp = np.concatenate(pts)
+    lo = allp.min(axis=0)
+    side = float(max((allp.max(axis=0) - lo).max(), 1e-9))
+    out = []
+    for p in pts:
+        u, v = (p[:, 0] - lo[0]) / side, (p[:, 1] - lo[1]) / side
+        q = p.copy()
+        q[:, 0] += amplitude * side * np.sin(2 * np.pi * (cycles[0] * v + phases[0]))
+        q[:, 1] += amplitude * side * np.sin(2 * np.pi * (cycles[1] * u + phases[1]))
+        out.append(q)
+    return out
+
+
 def augment(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment) -> Polylines:
     """A randomly changed copy of a stroke-3 drawing, as absolute polylines."""
     s3 = as_stroke3(strokes)
@@ -298,6 +327,9 @@ def augment(strokes: NDArray[np.float32], rng: np.random.Generator, aug: Augment
         lines = [p for p, k in zip(lines, keep, strict=True) if k]
     if aug.smooth > 0 and rng.random() < aug.smooth:  # no draw when off: old runs repeat
         lines = [smooth_polyline(p) for p in lines]
+    if aug.warp > 0:  # no draw when off: old runs repeat
+        c, ph = rng.uniform(0.5, 1.5, 2), rng.uniform(0.0, 1.0, 2)
+        lines = warp(lines, float(rng.uniform(0.0, aug.warp)), (c[0], c[1]), (ph[0], ph[1]))
     return transform(lines, rng.uniform(-aug.rotation, aug.rotation),
                      rng.uniform(-aug.aspect, aug.aspect), bool(rng.random() < aug.flip))
 
