@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from vinci_cli.cli import app
 from vinci_cli.creativity import recogniser as rmod
+from vinci_cli.creativity import recogniser_augment as ra
 from vinci_cli.creativity import recogniser_train as rt
 from vinci_cli.creativity.recogniser import (
     NONE,
@@ -193,7 +194,7 @@ def test_embedded_recogniser_calls_scribbles_none() -> None:
     rec = load_recogniser()
     assert len(rec.classes) == 24 and len(rec.metadata["held_out_negatives"]) == 60
     rng = make_rng(1234)
-    sketches = [polylines_to_stroke3(rt.scribble(rng)) for _ in range(20)]
+    sketches = [polylines_to_stroke3(ra.scribble(rng)) for _ in range(20)]
     verdicts = rec.classify(sketches)
     assert sum(not v.recognized for v in verdicts) >= 15
 
@@ -463,7 +464,7 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--ema", "0.99", "--human-repeats", "3"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
-    assert config.augment == rt.Augment(smooth=0.5, warp=0.05)
+    assert config.augment == ra.Augment(smooth=0.5, warp=0.05)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.ema == 0.99 and config.human_repeats == 3
@@ -475,11 +476,11 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
 
 
 def test_jitter_scribbles_are_an_agents_random_walks() -> None:
-    plain = [rt.scribble(make_rng(s)) for s in range(60)]
+    plain = [ra.scribble(make_rng(s)) for s in range(60)]
     assert all(len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-               for a, b in zip(plain, [rt.scribble(make_rng(s), False) for s in range(60)],
+               for a, b in zip(plain, [ra.scribble(make_rng(s), False) for s in range(60)],
                                strict=True))
-    jittery = [rt.scribble(make_rng(s), True) for s in range(60)]
+    jittery = [ra.scribble(make_rng(s), True) for s in range(60)]
     walks = [j for j in jittery if len(j) == 1 and len(j[0]) >= 11 and not j[0][0].any()]
     assert 5 <= len(walks) <= 30  # about a quarter
     for w in walks:
@@ -515,8 +516,8 @@ def test_smoothing_augmentation_smooths_every_stroke_and_is_checked() -> None:
     s3 = polylines_to_stroke3([np.array([[0, 0], [10, 8], [20, -6], [30, 9], [40, 0]]),
                                np.array([[0, 30], [15, 42], [30, 28]])])
     still = {"flip": 0.0, "rotation": 0.0, "aspect": 0.0, "stroke_drop": 0.0, "truncate": 0.0}
-    plain = rt.augment(s3, make_rng(0), rt.Augment(**still))
-    smooth = rt.augment(s3, make_rng(0), rt.Augment(**still, smooth=1.0))
+    plain = ra.augment(s3, make_rng(0), ra.Augment(**still))
+    smooth = ra.augment(s3, make_rng(0), ra.Augment(**still, smooth=1.0))
     assert len(smooth) == len(plain) == 2
     for a, b in zip(plain, smooth, strict=True):
         np.testing.assert_allclose(b, smooth_polyline(a), atol=1e-5)
@@ -524,18 +525,18 @@ def test_smoothing_augmentation_smooths_every_stroke_and_is_checked() -> None:
         assert np.abs(np.diff(b[:, 1])).sum() < np.abs(np.diff(a[:, 1])).sum()
     # off, it draws nothing: the same stream as a configuration without the field
     for seed in range(5):
-        a = rt.augment(s3, make_rng(seed), rt.Augment())
-        b = rt.augment(s3, make_rng(seed), rt.Augment(smooth=0.0))
+        a = ra.augment(s3, make_rng(seed), ra.Augment())
+        b = ra.augment(s3, make_rng(seed), ra.Augment(smooth=0.0))
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     with pytest.raises(InputError, match="smooth"):
-        rt.Augment(smooth=1.5)
+        ra.Augment(smooth=1.5)
 
 
 def test_warp_bends_within_its_amplitude_and_is_off_by_default() -> None:
     lines = [np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 20.0]]), np.array([[10.0, 10.0]])]
-    assert all(np.array_equal(a, b) for a, b in zip(rt.warp(lines, 0.0, (1, 1), (0, 0)),
+    assert all(np.array_equal(a, b) for a, b in zip(ra.warp(lines, 0.0, (1, 1), (0, 0)),
                                                     lines, strict=True))
-    bent = rt.warp(lines, 0.1, (1.0, 0.5), (0.25, 0.0))
+    bent = ra.warp(lines, 0.1, (1.0, 0.5), (0.25, 0.0))
     assert [len(p) for p in bent] == [3, 1]
     # side 40; x moves by 4·sin(2π(v + 1/4)), y by 4·sin(2π(u/2)), (u, v) = point / 40
     u, v = 40.0 / 40, 20.0 / 40
@@ -545,15 +546,15 @@ def test_warp_bends_within_its_amplitude_and_is_off_by_default() -> None:
     assert moved.max() <= 4 + 1e-12 and moved.max() > 1
     s3 = polylines_to_stroke3(lines)
     still = {"flip": 0.0, "rotation": 0.0, "aspect": 0.0, "stroke_drop": 0.0, "truncate": 0.0}
-    plain = rt.augment(s3, make_rng(3), rt.Augment(**still))
-    warped = rt.augment(s3, make_rng(3), rt.Augment(**still, warp=0.2))
+    plain = ra.augment(s3, make_rng(3), ra.Augment(**still))
+    warped = ra.augment(s3, make_rng(3), ra.Augment(**still, warp=0.2))
     assert not all(np.allclose(a, b) for a, b in zip(plain, warped, strict=True))
     for seed in range(5):  # off, it draws nothing: the stream of a config without the field
-        a = rt.augment(s3, make_rng(seed), rt.Augment())
-        b = rt.augment(s3, make_rng(seed), rt.Augment(warp=0.0))
+        a = ra.augment(s3, make_rng(seed), ra.Augment())
+        b = ra.augment(s3, make_rng(seed), ra.Augment(warp=0.0))
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     with pytest.raises(InputError, match="warp"):
-        rt.Augment(warp=0.6)
+        ra.Augment(warp=0.6)
 
 
 # ----------------------------------------------------------------------------- none classes

@@ -93,6 +93,7 @@ def train(
 
     import torch
 
+    from vinci_cli.creativity import recogniser_augment as ra
     from vinci_cli.creativity import recogniser_train as rt
     from vinci_cli.device import resolve_device
     from vinci_cli.errors import InputError
@@ -126,7 +127,7 @@ def train(
     aug_kw = {k: v for k, v in (("smooth", smooth), ("warp", warp)) if v is not None}
     if aug_kw:
         try:
-            given["augment"] = rt.Augment(**aug_kw)
+            given["augment"] = ra.Augment(**aug_kw)
         except InputError as exc:
             raise InputError(f"--{str(exc).split()[0]}: {exc}") from None
     try:
