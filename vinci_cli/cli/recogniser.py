@@ -32,6 +32,14 @@ def _callback(progress: Any, task: Any):
     return on_progress
 
 
+def _as_option_error(exc: Exception) -> Exception:
+    """A config field's error named by its option: the engine's messages begin with the field
+    (``human_repeats must be …`` → ``--human-repeats: human_repeats must be …``)."""
+    from vinci_cli.errors import InputError
+
+    return InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}")
+
+
 @recogniser_app.command("train")
 def train(
     data: Annotated[list[Path], typer.Option("--data", help="Labelled .npz of teacher "
@@ -129,14 +137,12 @@ def train(
         try:
             given["augment"] = ra.Augment(**aug_kw)
         except InputError as exc:
-            raise InputError(f"--{str(exc).split()[0]}: {exc}") from None
+            raise _as_option_error(exc) from None
     try:
         config = rt.TrainConfig(seed=seed, none_weight=none_weight, net=net,
                                 **{k: v for k, v in given.items() if v is not None})
-    except InputError as exc:  # --epochs is checked above; the message names the field
-        field_name = next((f for f in ("ema", "human_repeats") if str(exc).startswith(f)),
-                          "per_class")
-        raise InputError(f"--{field_name.replace('_', '-')}: {exc}") from None
+    except InputError as exc:
+        raise _as_option_error(exc) from None
     dev = resolve_device(device.value)
     t0 = time.perf_counter()
     teachers, sources = rt.load_teacher_sources(data)
