@@ -405,7 +405,8 @@ def test_quickdraw_names() -> None:
 
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
-                                  "smooth", "ema", "human-repeats", "warp"])
+                                  "smooth", "ema", "human-repeats", "warp",
+                                  "label-smoothing"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -415,14 +416,15 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "per-class": ["--per-class", "0"], "channels": ["--channels", "8,x,8,8"],
              "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
              "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"],
-             "human-repeats": ["--human-repeats", "0"], "warp": ["--warp", "0.7"]}[case]
+             "human-repeats": ["--human-repeats", "0"], "warp": ["--warp", "0.7"],
+             "label-smoothing": ["--label-smoothing", "1"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
             "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats",
-            "warp": "--warp"}[case]
+            "warp": "--warp", "label-smoothing": "--label-smoothing"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -443,6 +445,26 @@ def test_training_in_quickdraw_style_with_a_none_weight(tmp_path: Path) -> None:
         rt.TrainConfig(none_weight=0)
 
 
+def test_label_smoothing_changes_the_training_and_is_recorded(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    base = _toy_config()
+    smoothed = rt.train(data, neg, tmp_path / "s",
+                        rt.TrainConfig(**{**base.__dict__, "label_smoothing": 0.3}))
+    plain = rt.train(data, neg, tmp_path / "p", base)
+    assert not all(torch.equal(a, b) for a, b in zip(
+        smoothed.net.state_dict().values(), plain.net.state_dict().values(), strict=True))
+    assert Recogniser.load(tmp_path / "s").metadata["training"]["config"][
+        "label_smoothing"] == 0.3
+    # the history's first loss is the smoothed cross-entropy, larger than the plain one
+    first = [rt.train(data, neg, tmp_path / f"e{e}", rt.TrainConfig(
+        **{**base.__dict__, "epochs": 1, "label_smoothing": e})).metadata[
+        "training"]["history"][0]["train_loss"] for e in (0.0, 0.5)]
+    assert first[1] > first[0]
+    for bad in (1.0, -0.1, float("nan")):
+        with pytest.raises(InputError, match="label_smoothing"):
+            rt.TrainConfig(label_smoothing=bad)
+
+
 def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRunner,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     data, neg = _toy_data(tmp_path)
@@ -461,13 +483,15 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--jitter-scribbles", "--none-classes",
                                  "--balance-sources", "--order-channel", "--smooth", "0.5",
                                  "--warp", "0.05",
-                                 "--ema", "0.99", "--human-repeats", "3"])
+                                 "--ema", "0.99", "--human-repeats", "3",
+                                 "--label-smoothing", "0.1"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert config.augment == ra.Augment(smooth=0.5, warp=0.05)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.ema == 0.99 and config.human_repeats == 3
+    assert config.label_smoothing == 0.1
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])

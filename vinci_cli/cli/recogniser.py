@@ -80,6 +80,9 @@ def train(
     warp: Annotated[float | None, typer.Option(
         help="Largest amplitude of a smooth random bend of each training drawing, a share "
         "of its size (e.g. 0.05); 0 is off. [default: 0]")] = None,
+    label_smoothing: Annotated[float | None, typer.Option(
+        help="Label smoothing ε of the training loss (e.g. 0.1); 0 is off. [default: 0]"
+    )] = None,
     ema: Annotated[float | None, typer.Option(
         help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
         "instead of the last weights; 0 is off. [default: 0]")] = None,
@@ -131,7 +134,8 @@ def train(
     given: dict[str, Any] = {
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
         "none_classes": none_classes or None, "balance_sources": balance_sources or None,
-        "ema": ema, "human_repeats": human_repeats}
+        "ema": ema, "human_repeats": human_repeats,
+        "label_smoothing": label_smoothing}
     aug_kw = {k: v for k, v in (("smooth", smooth), ("warp", warp)) if v is not None}
     if aug_kw:
         try:

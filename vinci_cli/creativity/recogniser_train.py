@@ -124,6 +124,12 @@ class TrainConfig:
     then use instead of the last weights; an average of nearby weights is often steadier
     on data unlike the training data. 0 keeps the last weights (the recognisers trained
     before it repeat)."""
+    label_smoothing: float = 0.0
+    """Label smoothing (Szegedy et al. 2016): the target puts ``1 - ε`` on the drawing's
+    output and spreads ``ε`` evenly over all outputs (torch's ``label_smoothing``; with
+    ``none_classes`` most of it lands on the "none" outputs). It keeps the net from growing
+    certain of the teacher samples it fits, which is what the human drawings are unlike.
+    0 is the recognisers trained before it."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
@@ -140,6 +146,8 @@ class TrainConfig:
             raise InputError(f"lr must be a positive number, got {self.lr}")
         if not (math.isfinite(self.none_weight) and self.none_weight > 0):
             raise InputError(f"none_weight must be a positive number, got {self.none_weight}")
+        if not (math.isfinite(self.label_smoothing) and 0.0 <= self.label_smoothing < 1.0):
+            raise InputError(f"label_smoothing must be in [0, 1), got {self.label_smoothing}")
         if not 0.0 <= self.ema < 1.0:
             raise InputError(f"ema must be a decay in [0, 1), got {self.ema}")
 
@@ -493,7 +501,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 y = torch.tensor([c for *_, c in part], device=dev)
                 loss = torch.nn.functional.cross_entropy(
                     net(torch.from_numpy(x).to(dev), gen), y,
-                    weight=None if config.none_weight == 1.0 else weight)
+                    weight=None if config.none_weight == 1.0 else weight,
+                    label_smoothing=config.label_smoothing)
                 if not torch.isfinite(loss):
                     raise TrainingError(f"epoch {epoch + 1}, batch {b + 1}: the loss is {loss}")
                 opt.zero_grad(set_to_none=True)
