@@ -32,6 +32,10 @@ def test_train_then_evaluate(runner: CliRunner, tmp_path: Path, config_file: Pat
                           "--tau", "0.05", "--device", "cpu"])
     assert res.exit_code == 0, res.stderr
     assert "trained 2 episodes on black-pixels" in res.stdout
+    # not a terminal (a log file): the first line says where the run goes and is followed
+    assert res.stdout.splitlines()[0].startswith(
+        f"training 2 episodes on black-pixels into {run} (per episode: "
+        f"{run / 'metrics.csv'})")
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["sources"]["ddpg.tau"] == "flag" and cfg["sources"]["ddpg.gamma"] == "default"
     assert cfg["ddpg"]["tau"] == 0.05  # CLI

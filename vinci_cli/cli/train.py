@@ -12,7 +12,14 @@ import numpy as np
 import typer
 
 from vinci_cli import folders
-from vinci_cli.cli.common import DeviceChoice, console, err_console, field_help, step_progress
+from vinci_cli.cli.common import (
+    DeviceChoice,
+    console,
+    err_console,
+    field_help,
+    is_tty,
+    step_progress,
+)
 from vinci_cli.errors import InputError, one_line
 from vinci_cli.rl import trainer
 from vinci_cli.rl.config import TrainConfig, file_layer, flag_layer, load_run_config, resolve
@@ -236,6 +243,10 @@ def register(app: typer.Typer) -> None:
             done = 0
         for note in [*notes, *config.notes()]:
             err_console.print(f"note: {one_line(note)}", markup=False)
+        if not is_tty():  # the bar is off in a log file; say where to follow the run
+            console.print(f"training {config.train.episodes} episodes on "
+                          f"{config.env.reward} into {target} (per episode: "
+                          f"{Path(target) / 'metrics.csv'})", markup=False, soft_wrap=True)
         progress = _progress()
         task = progress.add_task("train", total=config.train.episodes, latest="-", best="-",
                                  completed=min(done, config.train.episodes))
