@@ -268,7 +268,8 @@ def register(app: typer.Typer) -> None:
             f"trained {summary.episodes} episodes on {summary.reward} in {took}: "
             f"final {_r(summary.final_reward)}, best {_r(summary.best_reward)}, greedy eval "
             f"best {_r(summary.eval_reward)} (episode {summary.best_eval_episode}), last "
-            f"{_r(summary.final_eval_reward)} → {summary.run_dir}", markup=False)
+            f"{_r(summary.final_eval_reward)} → {summary.run_dir}", markup=False,
+            soft_wrap=True)
         if summary.updates == 0:
             err_console.print(
                 f"note: no gradient step was taken (updates start after "
