@@ -683,3 +683,28 @@ def test_the_order_channel_inks_strokes_by_their_order(tmp_path: Path) -> None:
     assert loaded.config.order_channel and loaded.net.features[0].in_channels == 2
     assert np.allclose(loaded.probabilities(data.valid.sketches),
                        rec.probabilities(data.valid.sketches), atol=0.05)  # float16
+
+
+def test_recogniser_train_help_defaults_are_the_dataclasses() -> None:
+    # the CLI imports the training module lazily (torch), so its help states the defaults
+    # by hand; this keeps each one equal to the field it stands for
+    import re
+
+    import typer
+
+    command = typer.main.get_command(app).commands["recogniser"].commands["train"]
+    fields = {"epochs": (rt.TrainConfig, "epochs"), "per_class": (rt.TrainConfig, "per_class"),
+              "channels": (NetConfig, "channels"), "hidden": (NetConfig, "hidden"),
+              "smooth": (ra.Augment, "smooth"), "warp": (ra.Augment, "warp"),
+              "human_repeats": (rt.TrainConfig, "human_repeats"),
+              "label_smoothing": (rt.TrainConfig, "label_smoothing"),
+              "ema": (rt.TrainConfig, "ema")}
+    helps = {p.name: p.help or "" for p in command.params}
+    for option, (cls, name) in fields.items():
+        stated = re.search(r"\[default: ([^\]]+)\]", helps[option])
+        assert stated, option
+        value = getattr(cls(), name)
+        if isinstance(value, tuple):
+            assert stated.group(1) == ",".join(map(str, value)), option
+        else:
+            assert float(stated.group(1)) == float(value), option
