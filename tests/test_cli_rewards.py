@@ -54,6 +54,19 @@ def test_list_table_shows_broken_plugins_and_the_rest(runner, broken):
     assert rows["black-pixels"]["status"] == "ok"
 
 
+def test_list_in_a_narrow_terminal_is_a_block_a_reward(runner, broken):
+    result = runner.invoke(app, ["rewards", "list"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80 and not any(
+        line != line.rstrip() for line in lines)
+    heads = {line.split()[0]: line for line in lines if line and not line.startswith(" ")}
+    assert heads["symmetry"].startswith("symmetry  vinci-reward-symmetry ")
+    assert heads["pixels"].endswith(" ok") and "broken" in heads["c-nan"]
+    text = " ".join(line.strip() for line in lines)
+    assert "(N_gen - N_ref)/N_ref" in text  # the description, whole, under its name
+
+
 def test_show_lists_options_with_types_and_defaults(runner):
     result = runner.invoke(app, ["rewards", "show", "pixels"], env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.stderr

@@ -4,12 +4,16 @@
 from __future__ import annotations
 
 import json
+import textwrap
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
 from vinci_cli.cli.common import console
+
+NARROW = 110
+"""Below this many columns `rewards list` prints a block a reward instead of the table."""
 
 rewards_app = typer.Typer(
     # plain click help: rich mode shows a <bool> placeholder on flags and eats [brackets]
@@ -36,6 +40,19 @@ def list_cmd(
     infos = list_rewards()
     if as_json:
         typer.echo(json.dumps([i.to_dict() for i in infos], indent=2))
+        return
+    if console.width < NARROW:
+        # a five-column table folds each description over many lines here: one block a reward
+        console.print("[bold]Rewards[/] (entry-point group vinci.rewards)")
+        for i in infos:
+            where = f"{i.package} {i.version}" if i.package else "not packaged"
+            ok = "[green]ok[/]" if i.status == "ok" else "[red]broken[/]"
+            console.print(f"\n[bold]{_esc(i.name)}[/]  {_esc(where)}  {ok}", soft_wrap=True)
+            for text in [i.description] + ([f"error: {i.error or ''}"] if i.status != "ok"
+                                           else []):
+                console.print(textwrap.fill(text, console.width - 1, initial_indent="  ",
+                                            subsequent_indent="  "), markup=False,
+                              soft_wrap=True)
         return
     table = Table(title="Rewards (entry-point group vinci.rewards)")
     for column in ("name", "description", "package", "version", "status"):
