@@ -48,8 +48,9 @@ def list_cmd(
             where = f"{i.package} {i.version}" if i.package else "not packaged"
             ok = "[green]ok[/]" if i.status == "ok" else "[red]broken[/]"
             console.print(f"\n[bold]{_esc(i.name)}[/]  {_esc(where)}  {ok}", soft_wrap=True)
-            for text in [i.description] + ([f"error: {i.error or ''}"] if i.status != "ok"
-                                           else []):
+            texts = [i.description] if i.status == "ok" else [i.description,
+                                                                 f"error: {i.error or ''}"]
+            for text in texts:
                 console.print(textwrap.fill(text, console.width - 1, initial_indent="  ",
                                             subsequent_indent="  "), markup=False,
                               soft_wrap=True)

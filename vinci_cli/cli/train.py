@@ -246,7 +246,7 @@ def register(app: typer.Typer) -> None:
         if not is_tty():  # the bar is off in a log file; say where to follow the run
             console.print(f"training {config.train.episodes} episodes on "
                           f"{config.env.reward} into {target} (per episode: "
-                          f"{Path(target) / 'metrics.csv'})", markup=False, soft_wrap=True)
+                          f"{target / 'metrics.csv'})", markup=False, soft_wrap=True)
         progress = _progress()
         task = progress.add_task("train", total=config.train.episodes, latest="-", best="-",
                                  completed=min(done, config.train.episodes))

@@ -68,7 +68,6 @@ _SPLIT, _INIT, _EPOCH, _DROPOUT, _VALID = 1, 2, 3, 4, 5
 POSITIVE, HUMAN, PARTIAL, SCRIBBLE = 0, 1, 2, 3
 
 
-
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that decides a recogniser training (two equal configs train equal nets)."""
