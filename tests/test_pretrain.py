@@ -213,6 +213,30 @@ def test_resume_equals_uninterrupted_run(tmp_path, tiny_splits) -> None:
     assert drop_wall == [{k: v for k, v in r.items() if k != "wall_s"} for r in jr["rows"]]
 
 
+def test_bf16_steps_train_near_fp32_resume_exactly_and_are_recorded(tmp_path,
+                                                                    tiny_splits) -> None:
+    from dataclasses import replace
+
+    fused = replace(TINY, recurrent_dropout_keep_prob=1.0)  # the fused LSTM, as drawers train
+    fp32 = P.pretrain(tmp_path / "f", "shapes", _cfg(steps=6), fused, splits=tiny_splits)
+    bf16 = P.pretrain(tmp_path / "b", "shapes", _cfg(steps=6, precision="bf16"), fused,
+                      splits=tiny_splits)
+    wf, wb = _weights(tmp_path / "f"), _weights(tmp_path / "b")
+    assert any(not torch.equal(wf[k], wb[k]) for k in wf)  # the arithmetic did change
+    assert all(wb[k].dtype == torch.float32 for k in wb)  # the weights stay fp32
+    assert bf16.valid["recon"] == pytest.approx(fp32.valid["recon"], rel=0.05)
+    assert P.load_settings(tmp_path / "b")[1].precision == "bf16"
+    # Resumed bf16 training goes on exactly as one run.
+    P.pretrain(tmp_path / "r", "shapes", _cfg(steps=3, precision="bf16"), fused,
+               splits=tiny_splits)
+    P.resume_pretrain(tmp_path / "r", steps=6, splits=tiny_splits)
+    _, tb = P.read_checkpoint(tmp_path / "b")
+    _, tr = P.read_checkpoint(tmp_path / "r")
+    assert all(torch.equal(tb[k], tr[k]) for k in tb)
+    with pytest.raises(InputError, match="--precision"):
+        PC.PretrainConfig(precision="fp16")
+
+
 def test_checkpoint_is_safetensors_and_json(tmp_path, tiny_splits) -> None:
     import json
 
@@ -383,6 +407,10 @@ def test_cli_usage_errors(runner, tmp_path) -> None:
         runner.invoke(app, ["pretrain", "--data", "shapes", "--batch-size", "0", "-o", out])
     )
     assert "batch-size" in line
+    line = _one_line_error(
+        runner.invoke(app, ["pretrain", "--data", "shapes", "--precision", "fp16", "-o", out])
+    )
+    assert "--precision" in line and "fp16" in line
 
 
 def test_cli_help_names_fields_and_shows_dataclass_defaults(runner) -> None:

@@ -41,6 +41,7 @@ _TRAIN_FIELDS = (
     "eval_every",
     "seed",
     "doodles_train",
+    "precision",
 )
 # Flags that set a bool field away from its default.
 _SWITCHES = {"unconditional": ("conditional", False), "layer_norm": ("layer_norm", True)}
@@ -347,6 +348,13 @@ def register(app: typer.Typer) -> None:
         float16: Annotated[
             bool, typer.Option("--float16", help="Store the model weights at half precision.")
         ] = False,
+        precision: Annotated[
+            str | None,
+            typer.Option(metavar="fp32|bf16",
+                         help="Arithmetic of the training steps: fp32, or bf16 (matmuls and "
+                              "the fused LSTM in bfloat16 under autocast, losses and weights "
+                              "in fp32; about 2x faster on CPUs with AVX512-BF16)."),
+        ] = None,
         resume: Annotated[
             Path | None,
             typer.Option(

@@ -473,7 +473,9 @@ class Pretrainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         self.model.train()
-        out = batch_losses(self.model, batch, self.prep.max_len, self.device, gen)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16,
+                            enabled=cfg.precision == "bf16"):
+            out = batch_losses(self.model, batch, self.prep.max_len, self.device, gen)
         loss = (
             weighted_loss(out, kl_weight=w, kl_tolerance=cfg.kl_tolerance)
             if self.model_config.conditional

@@ -548,17 +548,21 @@ class SketchRNN(nn.Module):
         end[..., 4] = 1.0
         targets = torch.where(live[..., None], x5, end)
         out = self(targets, lengths, generator, labels=labels)
+        # Under bf16 autocast the head and the encoder answer in bf16; the loss terms are
+        # computed in fp32 (a no-op in fp32 training).
+        y = out.output.float()
         m = self.config.num_mixture
-        log_p = offset_log_density(out.output, targets[..., 0], targets[..., 1], m)
+        log_p = offset_log_density(y, targets[..., 0], targets[..., 1], m)
         offset = -(log_p * live).sum(dim=1) / steps
         pen_class = targets[..., 2:5].argmax(dim=-1)
-        pen_nll = -torch.log_softmax(out.output[..., :3], dim=-1).gather(-1, pen_class[..., None])[
+        pen_nll = -torch.log_softmax(y[..., :3], dim=-1).gather(-1, pen_class[..., None])[
             ..., 0
         ]
         pen = pen_nll.sum(dim=1) / steps
         if out.mu is not None and out.presig is not None:
+            mu, presig = out.mu.float(), out.presig.float()
             # eq. 11: L_KL = -1/(2 N_z) Σ (1 + σ̂ − μ² − exp(σ̂))
-            kl = -0.5 * torch.mean(1 + out.presig - out.mu**2 - torch.exp(out.presig), dim=-1)
+            kl = -0.5 * torch.mean(1 + presig - mu**2 - torch.exp(presig), dim=-1)
             kl = kl.mean()
         else:
             kl = torch.zeros((), device=x5.device)
