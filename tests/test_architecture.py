@@ -1,7 +1,8 @@
 """The folder layout is the architecture: each wing imports only the wings below it.
 
 sketch → model → rewards → rl → creativity → studio, the CLI on top; ``errors``,
-``fileio``, ``folders``, ``limits``, ``seeding``, ``device`` are leaves every wing may use.
+``fileio``, ``folders``, ``limits``, ``seeding``, ``device``, ``precision`` are leaves every
+wing may use.
 Function-local imports are for heavy optional dependencies only, never to dodge a cycle,
 so this checks every import statement, at any depth, and the line budget of each module.
 """
@@ -14,8 +15,8 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "vinci_cli"
-LEAVES = {"errors", "fileio", "folders", "limits", "seeding", "device", "_register",
-          "__init__"}
+LEAVES = {"errors", "fileio", "folders", "limits", "seeding", "device", "precision",
+          "_register", "__init__"}
 RANK = {"sketch": 1, "model": 2, "rewards": 3, "rl": 4, "creativity": 5, "studio": 6, "cli": 7,
         "__main__": 8}
 MAX_LINES = 700

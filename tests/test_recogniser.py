@@ -406,7 +406,7 @@ def test_quickdraw_names() -> None:
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
                                   "smooth", "ema", "human-repeats", "warp",
-                                  "label-smoothing"])
+                                  "label-smoothing", "precision"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -417,14 +417,16 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "channels-count": ["--channels", "8,8"], "hidden": ["--hidden", "0"],
              "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"],
              "human-repeats": ["--human-repeats", "0"], "warp": ["--warp", "0.7"],
-             "label-smoothing": ["--label-smoothing", "1"]}[case]
+             "label-smoothing": ["--label-smoothing", "1"],
+             "precision": ["--precision", "fp16"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
             "style": "--style", "none-weight": "--none-weight", "per-class": "--per-class",
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
             "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats",
-            "warp": "--warp", "label-smoothing": "--label-smoothing"}[case]
+            "warp": "--warp", "label-smoothing": "--label-smoothing",
+            "precision": "--precision"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -465,6 +467,24 @@ def test_label_smoothing_changes_the_training_and_is_recorded(tmp_path: Path) ->
             rt.TrainConfig(label_smoothing=bad)
 
 
+def test_bf16_training_changes_the_arithmetic_only_and_is_recorded(tmp_path: Path) -> None:
+    data, neg = _toy_data(tmp_path)
+    base = _toy_config()
+    bf16 = rt.train(data, neg, tmp_path / "b", rt.TrainConfig(**{**base.__dict__,
+                                                                 "precision": "bf16"}))
+    plain = rt.train(data, neg, tmp_path / "p", base)
+    states = list(zip(bf16.net.state_dict().values(), plain.net.state_dict().values(),
+                      strict=True))
+    assert not all(torch.equal(a, b) for a, b in states)
+    assert all(a.dtype == b.dtype for a, b in states)  # the weights stay fp32
+    first = [r.metadata["training"]["history"][0]["train_loss"] for r in (bf16, plain)]
+    assert first[0] == pytest.approx(first[1], rel=0.05)
+    assert Recogniser.load(tmp_path / "b").metadata["training"]["config"][
+        "precision"] == "bf16"
+    with pytest.raises(InputError, match="--precision"):
+        rt.TrainConfig(precision="fp16")
+
+
 def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRunner,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     data, neg = _toy_data(tmp_path)
@@ -484,14 +504,14 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--balance-sources", "--order-channel", "--smooth", "0.5",
                                  "--warp", "0.05",
                                  "--ema", "0.99", "--human-repeats", "3",
-                                 "--label-smoothing", "0.1"])
+                                 "--label-smoothing", "0.1", "--precision", "bf16"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert config.augment == ra.Augment(smooth=0.5, warp=0.05)
     assert (config.per_class, config.epochs, config.jitter_scribbles) == (7, 3, True)
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.ema == 0.99 and config.human_repeats == 3
-    assert config.label_smoothing == 0.1
+    assert config.label_smoothing == 0.1 and config.precision == "bf16"
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -698,7 +718,7 @@ def test_recogniser_train_help_defaults_are_the_dataclasses() -> None:
               "smooth": (ra.Augment, "smooth"), "warp": (ra.Augment, "warp"),
               "human_repeats": (rt.TrainConfig, "human_repeats"),
               "label_smoothing": (rt.TrainConfig, "label_smoothing"),
-              "ema": (rt.TrainConfig, "ema")}
+              "ema": (rt.TrainConfig, "ema"), "precision": (rt.TrainConfig, "precision")}
     helps = {p.name: p.help or "" for p in command.params}
     for option, (cls, name) in fields.items():
         stated = re.search(r"\[default: ([^\]]+)\]", helps[option])
@@ -706,5 +726,7 @@ def test_recogniser_train_help_defaults_are_the_dataclasses() -> None:
         value = getattr(cls(), name)
         if isinstance(value, tuple):
             assert stated.group(1) == ",".join(map(str, value)), option
+        elif isinstance(value, str):
+            assert stated.group(1) == value, option
         else:
             assert float(stated.group(1)) == float(value), option

@@ -86,6 +86,10 @@ def train(
     ema: Annotated[float | None, typer.Option(
         help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
         "instead of the last weights; 0 is off. [default: 0]")] = None,
+    precision: Annotated[str | None, typer.Option(
+        metavar="fp32|bf16", help="Arithmetic of the training steps: fp32, or bf16 (the "
+        "network in bfloat16 under autocast; loss, weights and calibration in fp32). "
+        "[default: fp32]")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random draw.")] = 0,
     style: Annotated[str, typer.Option(help="Input style: 'quickdraw' puts every sketch "
                                        "(training and use) in Quick, Draw!'s simplified "
@@ -135,7 +139,7 @@ def train(
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
         "none_classes": none_classes or None, "balance_sources": balance_sources or None,
         "ema": ema, "human_repeats": human_repeats,
-        "label_smoothing": label_smoothing}
+        "label_smoothing": label_smoothing, "precision": precision}
     aug_kw = {k: v for k, v in (("smooth", smooth), ("warp", warp)) if v is not None}
     if aug_kw:
         try:

@@ -55,6 +55,7 @@ from vinci_cli.creativity.recogniser import (
 )
 from vinci_cli.creativity.recogniser_augment import Augment, augment, partial, scribble
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
+from vinci_cli.precision import autocast, check_precision
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
 from vinci_cli.sketch.formats import read_ndjson
 from vinci_cli.sketch.labelled import LabelledSet, load_labelled, merge_labelled
@@ -129,6 +130,11 @@ class TrainConfig:
     ``none_classes`` most of it lands on the "none" outputs). It keeps the net from growing
     certain of the teacher samples it fits, which is what the human drawings are unlike.
     0 is the recognisers trained before it."""
+    precision: str = "fp32"
+    """Arithmetic of the training steps (:mod:`vinci_cli.precision`): ``fp32``, or ``bf16``
+    — the convolutions and layers in bfloat16 under autocast, the loss, the weights, Adam
+    and the moving average in fp32; validation and calibration run in fp32 either way.
+    fp32 is the recognisers trained before it."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
@@ -149,6 +155,7 @@ class TrainConfig:
             raise InputError(f"label_smoothing must be in [0, 1), got {self.label_smoothing}")
         if not 0.0 <= self.ema < 1.0:
             raise InputError(f"ema must be a decay in [0, 1), got {self.ema}")
+        check_precision(self.precision)
 
     def to_json(self) -> dict[str, Any]:
         doc = asdict(self)
@@ -498,8 +505,10 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                 part = plan[b * bs:(b + 1) * bs]
                 x = np.stack([items.raster(k, i, rng, True) for k, i, _ in part])
                 y = torch.tensor([c for *_, c in part], device=dev)
+                with autocast(dev, config.precision):
+                    logits = net(torch.from_numpy(x).to(dev), gen)
                 loss = torch.nn.functional.cross_entropy(
-                    net(torch.from_numpy(x).to(dev), gen), y,
+                    logits.float(), y,
                     weight=None if config.none_weight == 1.0 else weight,
                     label_smoothing=config.label_smoothing)
                 if not torch.isfinite(loss):

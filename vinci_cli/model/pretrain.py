@@ -52,6 +52,7 @@ from vinci_cli.model.pretrain_data import (
 )
 from vinci_cli.model.scoring import sketch_nll
 from vinci_cli.model.sketch_rnn import Losses, SketchRNN, SketchRNNConfig, weighted_loss
+from vinci_cli.precision import autocast
 from vinci_cli.seeding import derive_seed, torch_generator
 from vinci_cli.sketch import strokes as S
 
@@ -473,8 +474,7 @@ class Pretrainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         self.model.train()
-        with torch.autocast(self.device.type, dtype=torch.bfloat16,
-                            enabled=cfg.precision == "bf16"):
+        with autocast(self.device, cfg.precision):
             out = batch_losses(self.model, batch, self.prep.max_len, self.device, gen)
         loss = (
             weighted_loss(out, kl_weight=w, kl_tolerance=cfg.kl_tolerance)

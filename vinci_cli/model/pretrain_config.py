@@ -11,9 +11,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from vinci_cli.errors import InputError
-
-PRECISIONS = ("fp32", "bf16")
-"""The arithmetic a training step may run in (:attr:`PretrainConfig.precision`)."""
+from vinci_cli.precision import check_precision
 
 
 @dataclass(frozen=True)
@@ -68,12 +66,11 @@ class PretrainConfig:
     float16: bool = False
     """Store the saved model weights at half precision (the embedded default does)."""
     precision: str = "fp32"
-    """Arithmetic of the training steps: ``fp32``, or ``bf16`` — the matmuls and the fused
-    LSTM under ``torch.autocast`` in bfloat16, the loss terms, the weights and Adam in fp32
-    (mixed precision, Micikevicius et al. 2018; bfloat16 needs no loss scaling). Not in the
-    paper; fp32 by default so that every earlier run repeats. On CPUs with AVX512-BF16 (this
-    machine) a drawer's step is about twice as fast (docs/benchmarks.md); validation and the
-    saved model are fp32 either way."""
+    """Arithmetic of the training steps (:mod:`vinci_cli.precision`): ``fp32``, or ``bf16``
+    — the matmuls and the fused LSTM in bfloat16 under autocast, the loss terms, the weights
+    and Adam in fp32. Not in the paper; fp32 by default so that every earlier run repeats.
+    On CPUs with AVX512-BF16 (this machine) a drawer's step is about twice as fast
+    (docs/benchmarks.md); validation and the saved model are fp32 either way."""
 
     def __post_init__(self) -> None:
         positive_ints = ("batch_size", "epochs", "log_every", "length_pool")
@@ -102,9 +99,7 @@ class PretrainConfig:
                 raise InputError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         if min(self.kl_weight, self.kl_weight_start, self.kl_tolerance, self.min_learning_rate) < 0:
             raise InputError("KL weights, kl_tolerance and min_learning_rate must be >= 0")
-        if self.precision not in PRECISIONS:
-            raise InputError(f"--precision must be one of {', '.join(PRECISIONS)}, got "
-                             f"{self.precision!r}")
+        check_precision(self.precision)
         if (
             self.doodles_train < 1
             or (self.doodles_valid is not None and self.doodles_valid < 1)
