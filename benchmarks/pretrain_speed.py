@@ -63,8 +63,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--dec-rnn-size", type=int, default=512)
+    ap.add_argument("--keep-freed-memory", action="store_true",
+                    help="first call device.keep_freed_memory (process-wide, so compare "
+                    "against a run without it in another process)")
+    ap.add_argument("--paths", nargs="+", default=None, help="only these paths")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.keep_freed_memory:
+        from vinci_cli.device import keep_freed_memory
+
+        keep_freed_memory()
     prep = PD.prepare(PD.load_data(args.data), 250, 1000.0)
     train, labels = prep.splits.train, prep.splits.labels[0]
     lengths = np.array([len(s) for s in train], dtype=np.int64)
@@ -109,16 +117,16 @@ def main() -> None:
         return n / dt, 3 * row_flops(mc) * rows / dt / 1e9
 
     peak = {"fp32": matmul_peak(), "bf16": matmul_peak(torch.bfloat16)}
-    names = ["nmax-loop", "bucket-loop", "bucket-fused", "bucket-fused-bf16"]
+    names = args.paths or ["nmax-loop", "bucket-loop", "bucket-fused", "bucket-fused-bf16"]
     results: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
     for r in range(args.rounds):
         for name in names:
             results[name].append(run(name, args.steps, r))
-    ref = statistics.median(s for s, _ in results["nmax-loop"])
+    ref = statistics.median(s for s, _ in results[names[0]])
     print(f"threads {args.threads}, {args.steps} steps x {args.rounds} rounds, "
           f"batch {cfg.batch_size}, dec {args.dec_rnn_size}; matmul peak fp32 "
           f"{peak['fp32']:.1f}, bf16 {peak['bf16']:.1f} GFLOP/s")
-    print("| path | sketches/s | × nmax-loop | useful GFLOP/s | % of matmul peak |")
+    print(f"| path | sketches/s | × {names[0]} | useful GFLOP/s | % of matmul peak |")
     print("|---|---|---|---|---|")
     for name in names:
         sps = statistics.median(s for s, _ in results[name])

@@ -237,6 +237,13 @@ def test_bf16_steps_train_near_fp32_resume_exactly_and_are_recorded(tmp_path,
         PC.PretrainConfig(precision="fp16")
 
 
+def test_a_cpu_run_keeps_freed_memory(tmp_path, tiny_splits, monkeypatch) -> None:
+    calls: list[bool] = []
+    monkeypatch.setattr(P, "keep_freed_memory", lambda: calls.append(True) or True)
+    P.pretrain(tmp_path / "k", "shapes", _cfg(steps=1), TINY, splits=tiny_splits)
+    assert calls == [True]
+
+
 def test_checkpoint_is_safetensors_and_json(tmp_path, tiny_splits) -> None:
     import json
 

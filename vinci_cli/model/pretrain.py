@@ -35,6 +35,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from vinci_cli import fileio, folders
+from vinci_cli.device import keep_freed_memory
 from vinci_cli.errors import InputError, TrainingError
 from vinci_cli.model.classes import bind_class
 from vinci_cli.model.pretrain_config import PretrainConfig, kl_weight, learning_rate
@@ -532,6 +533,8 @@ class Pretrainer:
         The run holds ``out_dir``'s lock (:mod:`vinci_cli.folders`) while it writes: a new
         run needs a missing or empty folder, a resumed one a pre-training run's."""
         option = "--resume" if self.resumed else "--run-dir"
+        if self.device.type == "cpu":
+            keep_freed_memory()  # 4–9 % a step (docs/benchmarks.md), as DDPG's loop does
         with folders.writing(self.out_dir, folders.PRETRAIN_RUN, resume=self.resumed,
                              option=option):
             return self._run(on_step)
