@@ -4,7 +4,8 @@
 bfloat16 while the weights, the optimiser and the losses stay fp32 (mixed precision,
 Micikevicius et al. 2018; bfloat16 keeps fp32's exponent range, so it needs no loss
 scaling). On CPUs with AVX512-BF16 or AMX a bf16 matmul is several times faster than an
-fp32 one (docs/benchmarks.md). No torch at import: the CLI's help reads these names.
+fp32 one (docs/benchmarks.md). No torch at import: the torch-free training configs,
+which the CLI's help reads, check their field with it.
 """
 
 from __future__ import annotations

@@ -353,7 +353,7 @@ def register(app: typer.Typer) -> None:
             typer.Option(metavar="fp32|bf16",
                          help="Arithmetic of the training steps: fp32, or bf16 (matmuls and "
                               "the fused LSTM in bfloat16 under autocast, losses and weights "
-                              "in fp32; about 2x faster on CPUs with AVX512-BF16)."),
+                              "in fp32; a step 1.8x as fast on this project's AVX512-BF16 CPU)."),
         ] = None,
         resume: Annotated[
             Path | None,

@@ -69,7 +69,7 @@ class PretrainConfig:
     """Arithmetic of the training steps (:mod:`vinci_cli.precision`): ``fp32``, or ``bf16``
     — the matmuls and the fused LSTM in bfloat16 under autocast, the loss terms, the weights
     and Adam in fp32. Not in the paper; fp32 by default so that every earlier run repeats.
-    On CPUs with AVX512-BF16 (this machine) a drawer's step is about twice as fast
+    On CPUs with AVX512-BF16 (this machine) a drawer's step is 1.8× as fast
     (docs/benchmarks.md); validation and the saved model are fp32 either way."""
 
     def __post_init__(self) -> None:
