@@ -38,8 +38,15 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--keep-freed-memory", action="store_true",
+                    help="first call device.keep_freed_memory (process-wide, so compare "
+                    "against a run without it in another process)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.keep_freed_memory:
+        from vinci_cli.device import keep_freed_memory
+
+        keep_freed_memory()
     rec = load_recogniser(None)
     if args.data:
         sketches = load_labelled(args.data).train.sketches[:BATCH]

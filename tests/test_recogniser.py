@@ -485,6 +485,16 @@ def test_bf16_training_changes_the_arithmetic_only_and_is_recorded(tmp_path: Pat
         rt.TrainConfig(precision="fp16")
 
 
+def test_a_cpu_training_keeps_freed_memory(tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    data, neg = _toy_data(tmp_path)
+    calls: list[bool] = []
+    monkeypatch.setattr(rt, "keep_freed_memory", lambda: calls.append(True) or True)
+    rt.train(data, neg, tmp_path / "k", rt.TrainConfig(**{**_toy_config().__dict__,
+                                                          "epochs": 1}))
+    assert calls == [True]
+
+
 def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRunner,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     data, neg = _toy_data(tmp_path)

@@ -54,6 +54,7 @@ from vinci_cli.creativity.recogniser import (
     softmax_t,
 )
 from vinci_cli.creativity.recogniser_augment import Augment, augment, partial, scribble
+from vinci_cli.device import keep_freed_memory
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.precision import autocast, check_precision
 from vinci_cli.seeding import derive_seed, make_rng, torch_generator
@@ -454,6 +455,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
     ``balance_sources``)."""
     config = config or TrainConfig()
     dev = torch.device(device)
+    if dev.type == "cpu":
+        keep_freed_memory()  # 2–27 % a step (docs/benchmarks.md), as DDPG's loop does
     n_cls = len(data.classes)
     if not len(data.train.sketches):
         raise DataFormatError("the labelled set's train split is empty")
