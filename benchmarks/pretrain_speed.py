@@ -36,6 +36,7 @@ from vinci_cli.model import pretrain_data as PD
 from vinci_cli.model.pretrain import _build_model, batch_losses
 from vinci_cli.model.pretrain_config import PretrainConfig
 from vinci_cli.model.sketch_rnn import SketchRNNConfig
+from vinci_cli.precision import autocast
 
 
 def matmul_peak(dtype: torch.dtype = torch.float32) -> float:
@@ -102,7 +103,7 @@ def main() -> None:
                 if name.startswith("nmax"):
                     b = PD.pad_batch([train[int(k)] for k in idx], prep.max_len)._replace(
                         labels=labels[idx])
-                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                with autocast("cpu", "bf16" if bf16 else "fp32"):
                     out = batch_losses(model, b, prep.max_len, torch.device("cpu"),
                                        torch.Generator().manual_seed(i))
                     loss = out.recon + 0.5 * out.kl

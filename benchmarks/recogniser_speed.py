@@ -6,8 +6,8 @@ Usage::
 
 The shipped recogniser's network shape (read from the embedded ``config.json``: its
 channels, hidden layer, input channels and outputs), batches of 128 rasters of real
-drawings (the teacher samples of ``--data``, else the embedded drawer's seed shapes
-repeated), one full Adam step after another — the loop of ``vinci recogniser train``
+drawings (the teacher samples of ``--data``, else Vinci's seed shapes repeated), one full
+Adam step after another — the loop of ``vinci recogniser train``
 without the rasterising, which is the same for both — under ``--precision fp32`` and
 ``--precision bf16`` (:mod:`vinci_cli.precision`). Each path runs ``--steps`` timed steps
 after two warm-up steps, in turn, ``--rounds`` rounds; medians and the ratio. Also the
