@@ -406,7 +406,7 @@ def test_quickdraw_names() -> None:
 @pytest.mark.parametrize("case", ["threads0", "epochs0", "no-data", "style", "none-weight",
                                   "per-class", "channels", "channels-count", "hidden",
                                   "smooth", "ema", "human-repeats", "warp",
-                                  "label-smoothing", "precision"])
+                                  "label-smoothing", "precision", "network", "grad-clip"])
 def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
                                              runner: CliRunner) -> None:
     base = ["recogniser", "train", "--data", str(tmp_path / "none.npz"), "--negatives",
@@ -418,7 +418,8 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
              "smooth": ["--smooth", "1.5"], "ema": ["--ema", "1"],
              "human-repeats": ["--human-repeats", "0"], "warp": ["--warp", "0.7"],
              "label-smoothing": ["--label-smoothing", "1"],
-             "precision": ["--precision", "fp16"]}[case]
+             "precision": ["--precision", "fp16"], "network": ["--network", "rnn"],
+             "grad-clip": ["--grad-clip", "-1"]}[case]
     result = runner.invoke(app, [*base, *extra])
     assert result.exit_code == 2, result.output
     want = {"threads0": "--threads", "epochs0": "--epochs", "no-data": "none.npz",
@@ -426,7 +427,8 @@ def test_recogniser_train_bad_options_exit_2(case: str, tmp_path: Path,
             "channels": "--channels", "channels-count": "--channels", "hidden": "--hidden",
             "smooth": "--smooth", "ema": "--ema", "human-repeats": "--human-repeats",
             "warp": "--warp", "label-smoothing": "--label-smoothing",
-            "precision": "--precision"}[case]
+            "precision": "--precision", "network": "--network",
+            "grad-clip": "--grad-clip"}[case]
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0]
 
@@ -514,7 +516,8 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
                                  "--balance-sources", "--order-channel", "--smooth", "0.5",
                                  "--warp", "0.05",
                                  "--ema", "0.99", "--human-repeats", "3",
-                                 "--label-smoothing", "0.1", "--precision", "bf16"])
+                                 "--label-smoothing", "0.1", "--precision", "bf16",
+                                 "--network", "sequence", "--grad-clip", "1"])
     assert result.exit_code == 0, result.output
     config = seen["config"]
     assert config.augment == ra.Augment(smooth=0.5, warp=0.05)
@@ -522,6 +525,7 @@ def test_recogniser_train_options_reach_the_config(tmp_path: Path, runner: CliRu
     assert config.none_classes and config.balance_sources and config.net.order_channel
     assert config.ema == 0.99 and config.human_repeats == 3
     assert config.label_smoothing == 0.1 and config.precision == "bf16"
+    assert config.network == "sequence" and config.grad_clip == 1.0
     assert config.net.channels == (8, 16, 24, 32) and config.net.hidden == 64
     result = runner.invoke(app, ["recogniser", "train", "--data", "x.npz", "--negatives",
                                  str(tmp_path), "-o", str(tmp_path / "o2")])
@@ -728,7 +732,8 @@ def test_recogniser_train_help_defaults_are_the_dataclasses() -> None:
               "smooth": (ra.Augment, "smooth"), "warp": (ra.Augment, "warp"),
               "human_repeats": (rt.TrainConfig, "human_repeats"),
               "label_smoothing": (rt.TrainConfig, "label_smoothing"),
-              "ema": (rt.TrainConfig, "ema"), "precision": (rt.TrainConfig, "precision")}
+              "ema": (rt.TrainConfig, "ema"), "precision": (rt.TrainConfig, "precision"),
+              "network": (rt.TrainConfig, "network"), "grad_clip": (rt.TrainConfig, "grad_clip")}
     helps = {p.name: p.help or "" for p in command.params}
     for option, (cls, name) in fields.items():
         stated = re.search(r"\[default: ([^\]]+)\]", helps[option])

@@ -39,6 +39,7 @@ MODEL = "model"
 REPORT = "torrance-report"
 SWEEP = "sweep"
 RECOGNISER_RUN = "recogniser-run"
+RECOGNISER_ENSEMBLE = "recogniser-ensemble"
 KINDS = {
     TRAIN_RUN: "a run of vinci train",
     PRETRAIN_RUN: "a run of vinci pretrain",
@@ -46,6 +47,7 @@ KINDS = {
     REPORT: "a report of vinci torrance",
     SWEEP: "a sweep of vinci sweep",
     RECOGNISER_RUN: "a run of vinci recogniser train",
+    RECOGNISER_ENSEMBLE: "a recogniser made by vinci recogniser combine",
 }
 """Each kind and how a refusal names it."""
 _RESUME = {TRAIN_RUN: "vinci train --resume", PRETRAIN_RUN: "vinci pretrain --resume",

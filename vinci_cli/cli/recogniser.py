@@ -1,4 +1,4 @@
-"""`vinci recogniser train`: train the raster recogniser of `vinci classify`."""
+"""`vinci recogniser train` and `combine`: make the recogniser of `vinci classify`."""
 
 from __future__ import annotations
 
@@ -86,6 +86,14 @@ def train(
     ema: Annotated[float | None, typer.Option(
         help="Keep a moving average of the weights with this decay (e.g. 0.999) and use it "
         "instead of the last weights; 0 is off. [default: 0]")] = None,
+    network: Annotated[str | None, typer.Option(
+        metavar="cnn|sequence", help="The network: the raster CNN, or the stroke-sequence "
+        "net (1-D convolutions and a bidirectional LSTM over the points in drawing order; "
+        "--channels/--hidden/--order-channel/--style shape the CNN only). [default: cnn]"
+    )] = None,
+    grad_clip: Annotated[float | None, typer.Option(
+        help="Largest gradient norm of a step (1 for the sequence net); 0 is off. "
+        "[default: 0]")] = None,
     precision: Annotated[str | None, typer.Option(
         metavar="fp32|bf16", help="Arithmetic of the training steps: fp32, or bf16 (the "
         "network in bfloat16 under autocast; loss, weights and calibration in fp32). "
@@ -102,8 +110,9 @@ def train(
                                          "(same options).")] = False,
     device: Annotated[DeviceChoice, typer.Option(help="Where torch runs.")] = DeviceChoice.auto,
 ) -> None:
-    """Train a recogniser: a small CNN on 64x64 rasters, the classes + 'none', calibrated by
-    one temperature; writes model.safetensors and config.json into -o."""
+    """Train a recogniser: a small CNN on 64x64 rasters (or, with --network sequence, a
+    stroke-sequence net), the classes + 'none', calibrated by one temperature; writes
+    model.safetensors and config.json into -o."""
     import time
 
     import torch
@@ -139,7 +148,8 @@ def train(
         "epochs": epochs, "per_class": per_class, "jitter_scribbles": jitter_scribbles or None,
         "none_classes": none_classes or None, "balance_sources": balance_sources or None,
         "ema": ema, "human_repeats": human_repeats,
-        "label_smoothing": label_smoothing, "precision": precision}
+        "label_smoothing": label_smoothing, "precision": precision, "network": network,
+        "grad_clip": grad_clip}
     aug_kw = {k: v for k, v in (("smooth", smooth), ("warp", warp)) if v is not None}
     if aug_kw:
         try:
@@ -170,6 +180,59 @@ def train(
         f"{'s' if rec.none_outputs > 1 else ''}) in {out} "
         f"({time.perf_counter() - t0:.0f} s): temperature {rec.temperature:.3f}, "
         f"threshold {rec.threshold:.2f}", markup=False)
+
+
+@recogniser_app.command("combine")
+def combine(
+    members: Annotated[list[Path], typer.Argument(
+        help="Two or more recogniser folders trained on the same classes and negative split "
+        "(e.g. a CNN and a sequence net).", show_default=False)],
+    data: Annotated[list[Path], typer.Option("--data", help="The labelled .npz files the "
+                                             "members were trained on (their validation "
+                                             "split calibrates the ensemble).")],
+    negatives: Annotated[Path, typer.Option("--negatives", help="The Quick, Draw! folder "
+                                            "the members were trained with.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (a new or empty "
+                                      "one).")],
+    weights: Annotated[str, typer.Option(
+        metavar="fp16|int8|fp32", help="How the weights are stored: int8 (one scale a row) "
+        "is half the size of fp16.")] = "fp16",
+    threads: Annotated[int, typer.Option(help="Torch CPU threads.")] = 1,
+) -> None:
+    """Combine recognisers into one: their log-probabilities summed with equal weights (a
+    product of experts), one temperature and threshold fitted again on the validation
+    split."""
+    import torch
+
+    from vinci_cli import folders
+    from vinci_cli.creativity import recogniser_train as rt
+    from vinci_cli.creativity.recogniser import WEIGHT_FORMATS, Recogniser
+    from vinci_cli.creativity.recogniser_ensemble import combine as combine_members
+    from vinci_cli.creativity.recogniser_ensemble import member_config
+    from vinci_cli.errors import InputError
+
+    if threads < 1:
+        raise InputError(f"--threads must be at least 1, got {threads}")
+    if weights not in WEIGHT_FORMATS:
+        raise InputError(f"--weights must be one of {', '.join(WEIGHT_FORMATS)}, got "
+                         f"{weights!r}")
+    if len(members) < 2:
+        raise InputError(f"combine needs at least 2 recogniser folders, got {len(members)}")
+    torch.set_num_threads(threads)
+    recs = [Recogniser.load(m) for m in members]
+    names = [str(m) for m in members]
+    config = member_config(recs[0], names[0])
+    teachers = rt.load_teachers(data)
+    neg = rt.load_negatives(negatives, teachers.classes, config)
+    with folders.writing(out, folders.RECOGNISER_ENSEMBLE, option="-o") as folder:
+        rec = combine_members(recs, names, teachers, neg)
+        rec.save(folder, weights)
+    size = (out / "model.safetensors").stat().st_size
+    err_console.print(
+        f"ensemble of {len(recs)} recognisers in {out} ({size / 1e6:.2f} MB of {weights} "
+        f"weights): temperature {rec.temperature:.3f}, threshold {rec.threshold:.2f}, "
+        f"validation class acc {rec.metadata['training']['valid_class_acc']:.3f}",
+        markup=False)
 
 
 def register(app: typer.Typer) -> None:

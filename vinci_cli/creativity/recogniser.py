@@ -10,9 +10,16 @@ probable output is a class (not ``"none"``) and that probability is at least ``t
 Both numbers are chosen by the training (:mod:`vinci_cli.creativity.recogniser_train`,
 docs/recogniser.md).
 
-On disk a recogniser is a folder: ``model.safetensors`` (the weights, float16) and
-``config.json`` (format name and version, classes, network shape, temperature, threshold,
-the negative classes held out of training, and how the weights were made).
+The network is the CNN (:class:`RecogniserNet`), the stroke-sequence net
+(:class:`~vinci_cli.creativity.sequence_net.SequenceNet`), or an :class:`Ensemble` of
+several trained on the same outputs, whose logits are the sum of its members'
+log-probabilities (a product of experts, Hinton 2002) before the one temperature.
+
+On disk a recogniser is a folder: ``model.safetensors`` (the weights, float16, or int8 with
+one float32 scale per row) and ``config.json`` (format name and version, classes, network
+shape, temperature, threshold, the negative classes held out of training, and how the
+weights were made). A CNN alone is written as format version 1, as before the other
+networks existed; the others need version 2.
 """
 
 from __future__ import annotations
@@ -31,12 +38,16 @@ from safetensors.torch import load_file, save
 from torch import nn
 
 from vinci_cli import fileio, limits
+from vinci_cli.creativity.sequence_net import SequenceConfig, SequenceNet, input_sequences
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
 from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
 from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_channels
 
 FORMAT_NAME = "vinci-recogniser"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""The newest format this Vinci writes and reads (it reads 1 as well)."""
+CNN_FORMAT_VERSION = 1
+"""What a CNN alone is written as, so readers from before the other networks load it."""
 NONE = "none"
 """The label of the extra output: the sketch is none of the classes."""
 WEIGHTS_FILE = "model.safetensors"
@@ -45,6 +56,10 @@ ASSET_DIR = Path(__file__).resolve().parent / "assets" / "recogniser"
 """Where the embedded recogniser lives (``vinci classify`` uses it by default)."""
 BATCH = 256
 """Sketches per forward pass of :meth:`Recogniser.logits`."""
+WEIGHT_FORMATS = ("fp16", "int8", "fp32")
+"""How :meth:`Recogniser.save` can store the weights."""
+INT8_SCALE = ".int8_scale"
+"""Suffix of the per-row scale stored beside an int8 weight."""
 
 
 @dataclass(frozen=True)
@@ -153,15 +168,146 @@ def input_rasters(sketches: Sequence[ArrayLike], config: NetConfig) -> NDArray[n
 
 
 def init_weights(net: nn.Module, generator: torch.Generator) -> None:
-    """Torch's default initialisation (weights and biases uniform in ``±1/√fan_in``), drawn
-    from ``generator`` instead of the global random state (BatchNorm keeps 1 and 0)."""
+    """Torch's default initialisation (weights and biases uniform in ``±1/√fan_in``; an
+    LSTM's in ``±1/√hidden``), drawn from ``generator`` instead of the global random state
+    (BatchNorm keeps 1 and 0)."""
     with torch.no_grad():
         for m in net.modules():
-            if isinstance(m, nn.Conv2d | nn.Linear):
-                bound = 1.0 / math.sqrt(m.weight[0].numel())
-                for t in (m.weight, m.bias):
-                    if t is not None:
-                        t.copy_((torch.rand(t.shape, generator=generator) * 2 - 1) * bound)
+            if isinstance(m, nn.Conv2d | nn.Conv1d | nn.Linear):
+                bound, tensors = 1.0 / math.sqrt(m.weight[0].numel()), [m.weight, m.bias]
+            elif isinstance(m, nn.LSTM):
+                bound, tensors = 1.0 / math.sqrt(m.hidden_size), list(m.parameters())
+            else:
+                continue
+            for t in tensors:
+                if t is not None:
+                    t.copy_((torch.rand(t.shape, generator=generator) * 2 - 1) * bound)
+
+
+class Ensemble(nn.Module):
+    """Several networks with the same outputs; :func:`net_logits` sums their
+    log-probabilities."""
+
+    def __init__(self, members: Sequence[nn.Module]) -> None:
+        super().__init__()
+        if len(members) < 2:
+            raise InputError(f"an ensemble needs at least 2 networks, got {len(members)}")
+        outs = {n_outputs(m) for m in members}
+        if len(outs) != 1:
+            raise InputError(f"the ensemble's networks have different outputs {sorted(outs)}")
+        if any(isinstance(m, Ensemble) for m in members):
+            raise InputError("an ensemble's members must be single networks")
+        self.members = nn.ModuleList(members)
+
+
+Net = RecogniserNet | SequenceNet | Ensemble
+"""Any network a :class:`Recogniser` holds."""
+
+
+def n_outputs(net: nn.Module) -> int:
+    """The number of logits of ``net``."""
+    if isinstance(net, Ensemble):
+        return n_outputs(net.members[0])
+    return int(net.out.out_features)
+
+
+def net_inputs(net: RecogniserNet | SequenceNet, sketches: Sequence[ArrayLike]
+               ) -> NDArray[np.float32]:
+    """The batch ``net`` reads for stroke-3 ``sketches`` (rasters or collated rows)."""
+    if isinstance(net, SequenceNet):
+        return input_sequences(sketches, net.config)
+    return input_rasters(sketches, net.config)
+
+
+@torch.no_grad()
+def net_logits(net: nn.Module, sketches: Sequence[ArrayLike],
+               device: torch.device) -> NDArray[np.float32]:
+    """``(n, outputs)`` logits of ``sketches`` in batches of :data:`BATCH`; an ensemble's
+    are the sum of its members' log-softmaxes (their normalised product of experts)."""
+    if isinstance(net, Ensemble):
+        parts = [torch.from_numpy(net_logits(m, sketches, device)).log_softmax(dim=1)
+                 for m in net.members]
+        return torch.stack(parts).sum(dim=0).numpy()
+    out = np.zeros((len(sketches), n_outputs(net)), dtype=np.float32)
+    net.eval()
+    for a in range(0, len(sketches), BATCH):
+        x = torch.from_numpy(net_inputs(net, sketches[a:a + BATCH])).to(device)
+        out[a:a + BATCH] = net(x).float().cpu().numpy()
+    return out
+
+
+def network_json(net: nn.Module) -> dict[str, Any]:
+    """The ``network`` field of ``config.json``: a CNN's shape as before (no ``kind``), a
+    sequence net's with ``kind`` ``"sequence"``, an ensemble's members in order."""
+    if isinstance(net, Ensemble):
+        return {"kind": "ensemble", "members": [network_json(m) for m in net.members]}
+    if isinstance(net, SequenceNet):
+        return {"kind": "sequence", **net.config.to_json()}
+    cfg = asdict(net.config)
+    cfg["channels"] = list(cfg["channels"])
+    return cfg
+
+
+def network_from_json(obj: Any, n_out: int, depth: int = 0) -> nn.Module:
+    """The (untrained) network that :func:`network_json` wrote; ``ValueError`` or
+    :class:`InputError` on a malformed field."""
+    if not isinstance(obj, dict):
+        raise ValueError("network must be an object")
+    kind = obj.get("kind", "cnn")
+    rest = {k: v for k, v in obj.items() if k != "kind"}
+    if kind == "cnn":
+        return RecogniserNet(NetConfig.from_json(rest), n_out)
+    if kind == "sequence":
+        return SequenceNet(SequenceConfig.from_json(rest), n_out)
+    if kind == "ensemble" and depth == 0:
+        members = rest.get("members")
+        if set(rest) != {"members"} or not isinstance(members, list):
+            raise ValueError("an ensemble network holds only a list of members")
+        return Ensemble([network_from_json(m, n_out, 1) for m in members])
+    raise ValueError(f"network kind {kind!r} is not one of cnn, sequence, ensemble"
+                     f"{'' if depth == 0 else ' (within an ensemble: cnn, sequence)'}")
+
+
+def pack_weights(state: dict[str, torch.Tensor], weights: str) -> dict[str, torch.Tensor]:
+    """``state`` as stored: float16; fp32 as is; or int8, where each floating tensor of two
+    or more dimensions becomes int8 codes and one float32 scale per row (symmetric, the row's
+    largest magnitude at ±127, :data:`INT8_SCALE`), the rest float16."""
+    if weights not in WEIGHT_FORMATS:
+        raise InputError(f"weights must be one of {', '.join(WEIGHT_FORMATS)}, got {weights!r}")
+    out: dict[str, torch.Tensor] = {}
+    for k, v in state.items():
+        v = v.detach().cpu().contiguous()
+        if not v.is_floating_point() or weights == "fp32":
+            out[k] = v
+        elif weights == "int8" and v.dim() >= 2:
+            rows = v.float().reshape(len(v), -1)
+            scale = rows.abs().amax(dim=1).clamp(min=1e-12) / 127.0
+            out[k] = torch.round(rows / scale[:, None]).to(torch.int8).reshape(v.shape)
+            out[k + INT8_SCALE] = scale.contiguous()
+        else:
+            out[k] = v.half()
+    return out
+
+
+def unpack_weights(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The floating weights that :func:`pack_weights` stored (int8 rows times their scale);
+    ``ValueError`` where a scale does not fit its codes."""
+    out = {}
+    for k, v in state.items():
+        if k.endswith(INT8_SCALE):
+            continue
+        scale = state.get(k + INT8_SCALE)
+        if scale is None:
+            out[k] = v
+            continue
+        if v.dtype != torch.int8 or v.dim() < 2 or tuple(scale.shape) != (len(v),):
+            raise ValueError(f"{k}: an int8 weight needs int8 codes and one scale a row")
+        out[k] = (v.float().reshape(len(v), -1) * scale.float()[:, None]).reshape(v.shape)
+    extra = sorted(k for k in state if k.endswith(INT8_SCALE)
+                   and k[:-len(INT8_SCALE)] not in state)
+    if extra:
+        raise ValueError(f"scales without weights {extra[:3]}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -210,7 +356,7 @@ class Recogniser:
 
     def __init__(
         self,
-        net: RecogniserNet,
+        net: Net,
         classes: Sequence[str],
         temperature: float = 1.0,
         threshold: float = 0.5,
@@ -223,8 +369,8 @@ class Recogniser:
             raise InputError(f"recogniser classes must be unique names other than {NONE!r}")
         if none_outputs < 1:
             raise InputError(f"none_outputs must be at least 1, got {none_outputs}")
-        if net.out.out_features != len(classes) + none_outputs:
-            raise InputError(f"the network has {net.out.out_features} outputs, not "
+        if n_outputs(net) != len(classes) + none_outputs:
+            raise InputError(f"the network has {n_outputs(net)} outputs, not "
                              f"{len(classes) + none_outputs} ({len(classes)} classes + "
                              f"{none_outputs} for {NONE!r})")
         if not (math.isfinite(temperature) and temperature > 0):
@@ -242,22 +388,21 @@ class Recogniser:
 
     @property
     def config(self) -> NetConfig:
-        return self.net.config
+        """The CNN's shape (the first CNN of an ensemble); :class:`InputError` when there is
+        no CNN."""
+        nets = self.net.members if isinstance(self.net, Ensemble) else [self.net]
+        for n in nets:
+            if isinstance(n, RecogniserNet):
+                return n.config
+        raise InputError("this recogniser has no raster network")
 
     def rasters(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
-        """``(n, in_channels, size, size)`` network inputs."""
+        """``(n, in_channels, size, size)`` inputs of the CNN (:attr:`config`)."""
         return input_rasters(sketches, self.config)
 
-    @torch.no_grad()
     def logits(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float32]:
         """``(n, len(classes) + none_outputs)`` raw logits (before the temperature)."""
-        out = np.zeros((len(sketches), len(self.classes) + self.none_outputs),
-                       dtype=np.float32)
-        self.net.eval()
-        for a in range(0, len(sketches), BATCH):
-            x = torch.from_numpy(self.rasters(sketches[a:a + BATCH])).to(self.device)
-            out[a:a + BATCH] = self.net(x).float().cpu().numpy()
-        return out
+        return net_logits(self.net, sketches, self.device)
 
     def probabilities(self, sketches: Sequence[ArrayLike]) -> NDArray[np.float64]:
         """``(n, len(classes) + 1)`` calibrated probabilities, the last "none" (each row sums
@@ -288,20 +433,18 @@ class Recogniser:
     # ------------------------------------------------------------------ files
 
     def config_json(self) -> dict[str, Any]:
-        net = asdict(self.config)
-        net["channels"] = list(net["channels"])
-        return {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+        version = CNN_FORMAT_VERSION if isinstance(self.net, RecogniserNet) else FORMAT_VERSION
+        return {"format": FORMAT_NAME, "format_version": version,
                 "classes": list(self.classes), "none": NONE, "none_outputs": self.none_outputs,
-                "network": net, "temperature": self.temperature, "threshold": self.threshold,
-                **self.metadata}
+                "network": network_json(self.net), "temperature": self.temperature,
+                "threshold": self.threshold, **self.metadata}
 
-    def save(self, folder: str | Path, half: bool = True) -> Path:
-        """Write ``model.safetensors`` (float16 when ``half``) and ``config.json``."""
+    def save(self, folder: str | Path, weights: str = "fp16") -> Path:
+        """Write ``model.safetensors`` (weights stored as :func:`pack_weights` says) and
+        ``config.json``."""
         out = Path(folder)
+        state = pack_weights(self.net.state_dict(), weights)
         out.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.net.state_dict().items()}
-        if half:
-            state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
         fileio.write_bytes(out / WEIGHTS_FILE, save(state))
         fileio.write_json(out / CONFIG_FILE, self.config_json())
         return out
@@ -328,11 +471,15 @@ class Recogniser:
         try:
             if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
                 raise ValueError(f"not a {FORMAT_NAME} config (format field)")
-            if doc.get("format_version") != FORMAT_VERSION:
-                raise ValueError(f"format_version {doc.get('format_version')!r} is not "
-                                 f"supported (this Vinci reads {FORMAT_VERSION})")
+            version = doc.get("format_version")
+            if version not in (CNN_FORMAT_VERSION, FORMAT_VERSION) or isinstance(version, bool):
+                raise ValueError(f"format_version {version!r} is not supported (this Vinci "
+                                 f"reads {CNN_FORMAT_VERSION} and {FORMAT_VERSION})")
             classes = [str(c) for c in doc["classes"]]
-            net_cfg = NetConfig.from_json(doc.get("network", {}))
+            network = doc.get("network", {})
+            if version == CNN_FORMAT_VERSION and isinstance(network, dict) \
+                    and "kind" in network:
+                raise ValueError("network kind needs format_version 2")
             temperature, threshold = float(doc["temperature"]), float(doc["threshold"])
             # recognisers written before the field have one "none" output
             none_outputs = doc.get("none_outputs", 1)
@@ -340,7 +487,7 @@ class Recogniser:
                     or not 1 <= none_outputs <= 10_000:
                 raise ValueError(f"none_outputs must be an integer in 1..10000, got "
                                  f"{none_outputs!r}")
-            net = RecogniserNet(net_cfg, len(classes) + none_outputs)
+            net = network_from_json(network, len(classes) + none_outputs)
             rest = {k: v for k, v in doc.items() if k not in (
                 "format", "format_version", "classes", "none", "none_outputs", "network",
                 "temperature", "threshold")}
@@ -351,6 +498,10 @@ class Recogniser:
             state = load_file(str(w_path))
         except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
             raise ModelFormatError(f"{w_path}: not a readable safetensors file ({exc})") from None
+        try:
+            state = unpack_weights(state)
+        except ValueError as exc:
+            raise ModelFormatError(f"{w_path}: {exc}") from None
         expected = net.state_dict()
         if set(state) != set(expected):
             missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))

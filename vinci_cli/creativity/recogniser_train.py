@@ -54,6 +54,7 @@ from vinci_cli.creativity.recogniser import (
     softmax_t,
 )
 from vinci_cli.creativity.recogniser_augment import Augment, augment, partial, scribble
+from vinci_cli.creativity.sequence_net import SequenceConfig, SequenceNet, collate, input_sequence
 from vinci_cli.device import keep_freed_memory
 from vinci_cli.errors import DataFormatError, InputError, TrainingError
 from vinci_cli.precision import autocast, check_precision
@@ -68,6 +69,8 @@ CHECKPOINT_FORMAT = "vinci-recogniser-checkpoint"
 _SPLIT, _INIT, _EPOCH, _DROPOUT, _VALID = 1, 2, 3, 4, 5
 # item kinds of a batch
 POSITIVE, HUMAN, PARTIAL, SCRIBBLE = 0, 1, 2, 3
+NETWORKS = ("cnn", "sequence")
+"""The networks a training can fit (:attr:`TrainConfig.network`)."""
 
 
 @dataclass(frozen=True)
@@ -136,10 +139,18 @@ class TrainConfig:
     — the convolutions and layers in bfloat16 under autocast, the loss, the weights, Adam
     and the moving average in fp32; validation and calibration run in fp32 either way.
     fp32 is the recognisers trained before it."""
+    grad_clip: float = 0.0
+    """Largest norm of a step's gradient (0: no clipping, the CNNs trained before it); an
+    LSTM's gradients can spike, so the sequence net is trained with 1."""
+    network: str = "cnn"
+    """Which network: ``cnn`` (the raster CNN, :attr:`net`) or ``sequence`` (the
+    stroke-sequence net, :attr:`sequence`, :mod:`vinci_cli.creativity.sequence_net`)."""
     augment: Augment = field(default_factory=Augment)
     """The augmentation of the training drawings."""
     net: NetConfig = field(default_factory=NetConfig)
-    """The network's shape and input raster."""
+    """The CNN's shape and input raster."""
+    sequence: SequenceConfig = field(default_factory=SequenceConfig)
+    """The sequence net's shape and input."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "per_class", "batch_size", "human_repeats"):
@@ -156,13 +167,35 @@ class TrainConfig:
             raise InputError(f"label_smoothing must be in [0, 1), got {self.label_smoothing}")
         if not 0.0 <= self.ema < 1.0:
             raise InputError(f"ema must be a decay in [0, 1), got {self.ema}")
+        if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
+            raise InputError(f"grad_clip must be >= 0, got {self.grad_clip}")
+        if self.network not in NETWORKS:
+            raise InputError(f"network must be one of {', '.join(NETWORKS)}, got "
+                             f"{self.network!r}")
         check_precision(self.precision)
 
     def to_json(self) -> dict[str, Any]:
         doc = asdict(self)
         doc["net"]["channels"] = list(doc["net"]["channels"])
         doc["augment"]["partial"] = list(doc["augment"]["partial"])
+        doc["sequence"]["channels"] = list(doc["sequence"]["channels"])
         return doc
+
+    def build_net(self, n_out: int) -> RecogniserNet | SequenceNet:
+        """The untrained network this training fits."""
+        if self.network == "sequence":
+            return SequenceNet(self.sequence, n_out)
+        return RecogniserNet(self.net, n_out)
+
+    def encode(self, lines: Sequence[NDArray[np.floating]]) -> NDArray[np.float32]:
+        """The network's input for one drawing's absolute polylines."""
+        if self.network == "sequence":
+            return input_sequence(lines, self.sequence)
+        return input_raster(lines, self.net)
+
+    def stack(self, inputs: Sequence[NDArray[np.float32]]) -> NDArray[np.float32]:
+        """A batch of :meth:`encode`'s inputs (rows padded to the longest)."""
+        return collate(inputs) if self.network == "sequence" else np.stack(inputs)
 
 
 @dataclass(frozen=True)
@@ -304,27 +337,33 @@ def choose_threshold(probs: NDArray[np.floating], labels: NDArray[np.integer],
 
 
 class _Items:
-    """The drawings of one split by kind, and how each becomes a raster."""
+    """The drawings of one split by kind, and how each becomes the network's input."""
 
     def __init__(self, teacher: list[NDArray[np.float32]], human: list[NDArray[np.float32]],
                  config: TrainConfig) -> None:
         self.teacher, self.human, self.config = teacher, human, config
 
-    def raster(self, kind: int, index: int, rng: np.random.Generator,
-               train: bool) -> NDArray[np.float32]:
+    def lines(self, kind: int, index: int, rng: np.random.Generator,
+              train: bool) -> list[NDArray[np.float64]]:
+        """The item's absolute polylines (augmented afresh when ``train``)."""
         aug = self.config.augment
         if kind == SCRIBBLE:
-            lines = scribble(rng, self.config.jitter_scribbles)
-        elif kind == PARTIAL:
-            lines = partial(self.teacher[index], rng, aug)
-        else:
-            s = self.teacher[index] if kind == POSITIVE else self.human[index]
-            lines = augment(s, rng, aug) if train else stroke3_to_polylines(s)
-        return input_raster(lines, self.config.net)
+            return scribble(rng, self.config.jitter_scribbles)
+        if kind == PARTIAL:
+            return partial(self.teacher[index], rng, aug)
+        s = self.teacher[index] if kind == POSITIVE else self.human[index]
+        return augment(s, rng, aug) if train else stroke3_to_polylines(s)
+
+    def input(self, kind: int, index: int, rng: np.random.Generator,
+              train: bool) -> NDArray[np.float32]:
+        return self.config.encode(self.lines(kind, index, rng, train))
 
 
-def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
-    """Fixed validation rasters, labels and kinds (teacher valid, human, partial, scribble)."""
+def validation_lines(data: LabelledSet, neg: Negatives, config: TrainConfig
+                     ) -> tuple[list[list[NDArray[np.float64]]], NDArray, NDArray]:
+    """The fixed validation split as polylines, with labels and kinds (teacher valid, human,
+    partial, scribble): the same items for every network and for
+    :func:`~vinci_cli.creativity.recogniser_ensemble.combine`."""
     n_cls = len(data.classes)
     items = _Items(data.valid.sketches, neg.valid, config)
     rng = make_rng(derive_seed(config.seed, _VALID))
@@ -334,8 +373,14 @@ def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
         plan += [(PARTIAL, int(i), n_cls)
                  for i in rng.integers(len(data.valid.sketches), size=config.valid_extra)]
     plan += [(SCRIBBLE, 0, n_cls)] * config.valid_extra
-    x = np.stack([items.raster(k, i, rng, False) for k, i, _ in plan])
-    return x, np.array([y for *_, y in plan]), np.array([k for k, *_ in plan])
+    lines = [items.lines(k, i, rng, False) for k, i, _ in plan]
+    return lines, np.array([y for *_, y in plan]), np.array([k for k, *_ in plan])
+
+
+def _validation(data: LabelledSet, neg: Negatives, config: TrainConfig):
+    """Fixed validation inputs, labels and kinds (:func:`validation_lines`)."""
+    lines, y, kinds = validation_lines(data, neg, config)
+    return config.stack([config.encode(p) for p in lines]), y, kinds
 
 
 def _draw(idx: NDArray[np.int64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
@@ -389,7 +434,8 @@ def _epoch_plan(data: LabelledSet, neg: Negatives, config: TrainConfig,
 
 
 @torch.no_grad()
-def _logits(net: RecogniserNet, x: NDArray[np.float32], device: torch.device) -> NDArray:
+def _logits(net: RecogniserNet | SequenceNet, x: NDArray[np.float32],
+            device: torch.device) -> NDArray:
     net.eval()
     out = [net(torch.from_numpy(x[a:a + 512]).to(device)).float().cpu().numpy()
            for a in range(0, len(x), 512)]
@@ -462,7 +508,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
         raise DataFormatError("the labelled set's train split is empty")
     with folders.writing(out_dir, folders.RECOGNISER_RUN, resume=resume, option="-o") as out:
         n_none = none_outputs(config, negatives)
-        net = RecogniserNet(config.net, n_cls + n_none)
+        net = config.build_net(n_cls + n_none)
         init_weights(net, torch_generator(derive_seed(config.seed, _INIT)))
         net.to(dev)
         opt = torch.optim.Adam(net.parameters(), lr=config.lr)
@@ -506,7 +552,7 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
             total = 0.0
             for b in range(batches):
                 part = plan[b * bs:(b + 1) * bs]
-                x = np.stack([items.raster(k, i, rng, True) for k, i, _ in part])
+                x = config.stack([items.input(k, i, rng, True) for k, i, _ in part])
                 y = torch.tensor([c for *_, c in part], device=dev)
                 with autocast(dev, config.precision):
                     logits = net(torch.from_numpy(x).to(dev), gen)
@@ -518,6 +564,8 @@ def train(data: LabelledSet, negatives: Negatives, out_dir: str | Path,
                     raise TrainingError(f"epoch {epoch + 1}, batch {b + 1}: the loss is {loss}")
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
+                if config.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
                 opt.step()
                 if average is not None:
                     ema_update(average, net, config.ema, epoch * batches + b)
