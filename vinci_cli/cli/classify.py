@@ -1,4 +1,4 @@
-"""`vinci classify`: what does each sketch show? The raster recogniser (and the bank)."""
+"""`vinci classify`: what does each sketch show? The recogniser (and the bank)."""
 
 from __future__ import annotations
 

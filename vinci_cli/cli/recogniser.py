@@ -11,7 +11,7 @@ from vinci_cli.cli.common import DeviceChoice, err_console, step_progress
 
 recogniser_app = typer.Typer(
     rich_markup_mode=None,
-    help="The raster recogniser of `vinci classify` (docs/recogniser.md).",
+    help="The recogniser of `vinci classify` (docs/recogniser.md).",
     no_args_is_help=True,
 )
 

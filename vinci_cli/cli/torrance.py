@@ -93,7 +93,7 @@ def register(app: typer.Typer) -> None:
         judge: Annotated[
             str | None,
             typer.Option("--judge", metavar="recogniser|bank",
-                         help="Who says what a response is: the raster recogniser "
+                         help="Who says what a response is: the recogniser "
                          "(--recogniser, default the embedded one) or the likelihood bank "
                          "(--bank). docs/torrance.md says why the recogniser is the default.",
                          show_default="bank when --bank is given, else recogniser"),

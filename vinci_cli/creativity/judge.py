@@ -3,7 +3,7 @@
 Two judges give the same :class:`~vinci_cli.creativity.bank.Classification` verdicts, on
 each whole response and on its prefixes (the first recognisable prefix scores elaboration):
 
-- :class:`RecogniserJudge` — the raster recogniser (:mod:`vinci_cli.creativity.recogniser`),
+- :class:`RecogniserJudge` — the recogniser (:mod:`vinci_cli.creativity.recogniser`),
   trained on what the teachers draw and on people's drawings of other classes, with its
   "none of these" output; a response is recognised when the most probable output is a
   class with a calibrated probability of at least the recogniser's threshold.
@@ -80,7 +80,7 @@ def recogniser_verdict(rec: Recogniser, row: np.ndarray) -> Classification:
 
 
 class RecogniserJudge:
-    """Verdicts of the raster recogniser (every prefix rasterised in the same batches)."""
+    """Verdicts of the recogniser (every prefix judged in the same batches)."""
 
     def __init__(self, recogniser: Recogniser, batch: int = 256) -> None:
         self.recogniser = recogniser
