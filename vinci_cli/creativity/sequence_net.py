@@ -20,7 +20,6 @@ published RNN classifier, smaller).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -156,18 +155,3 @@ class SequenceNet(nn.Module):
             h = h * keep / (1 - p)
         return self.out(h)
 
-
-def init_sequence_weights(net: SequenceNet, generator: torch.Generator) -> None:
-    """Torch's default initialisation of every weight and bias (uniform in ``±1/√fan_in``
-    for the convolutions and the last layer, ``±1/√hidden`` for the LSTM), drawn from
-    ``generator`` instead of the global random state."""
-    with torch.no_grad():
-        for m in net.modules():
-            if isinstance(m, nn.Conv1d | nn.Linear):
-                bound, tensors = 1.0 / math.sqrt(m.weight[0].numel()), [m.weight, m.bias]
-            elif isinstance(m, nn.LSTM):
-                bound, tensors = 1.0 / math.sqrt(m.hidden_size), list(m.parameters())
-            else:
-                continue
-            for t in tensors:
-                t.copy_((torch.rand(t.shape, generator=generator) * 2 - 1) * bound)
