@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from recogniser_result import SHARED, human_test_drawings
 
-from vinci_cli.creativity.recogniser import Recogniser, load_recogniser
+from vinci_cli.creativity.recogniser import Recogniser, RecogniserNet, load_recogniser
 from vinci_cli.creativity.recogniser_train import negative_split, read_classes
 from vinci_cli.sketch.labelled import load_labelled
 
@@ -60,10 +60,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--valid", nargs="+", required=True)
     ap.add_argument("--quickdraw", type=Path, default=SHARED / "data" / "quickdraw-25")
+    ap.add_argument("--recogniser", type=Path, default=None,
+                    help="a CNN recogniser folder (default: the embedded one, which must be a "
+                    "CNN: v13 was, v14 is an ensemble)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rec = load_recogniser(None)
+    rec = load_recogniser(args.recogniser)
+    if not isinstance(rec.net, RecogniserNet):
+        raise SystemExit("recogniser_adabn.py: --recogniser must be a CNN alone (its BatchNorm "
+                         "layers are what it adapts); give a v13-like folder")
     classes = list(rec.classes)
     split = negative_split(args.quickdraw, classes)
     if list(split.held_out) != list(rec.metadata["held_out_negatives"]):

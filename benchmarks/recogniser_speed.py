@@ -23,7 +23,12 @@ import time
 import numpy as np
 import torch
 
-from vinci_cli.creativity.recogniser import RecogniserNet, init_weights, load_recogniser
+from vinci_cli.creativity.recogniser import (
+    RecogniserNet,
+    init_weights,
+    load_recogniser,
+    n_outputs,
+)
 from vinci_cli.precision import autocast
 from vinci_cli.seeding import torch_generator
 from vinci_cli.sketch.labelled import load_labelled
@@ -56,7 +61,7 @@ def main() -> None:
     t0 = time.perf_counter()
     x = torch.from_numpy(rec.rasters(sketches))
     raster_s = time.perf_counter() - t0
-    n_out = rec.net.out.out_features
+    n_out = n_outputs(rec.net)  # an ensemble's members share their outputs
     y = torch.from_numpy(np.arange(BATCH) % len(rec.classes))
 
     def run(precision: str, seed: int) -> float:
