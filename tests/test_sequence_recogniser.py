@@ -272,3 +272,34 @@ def test_recogniser_combine_cli_and_its_bad_input(tmp_path: Path, runner: CliRun
         assert result.exit_code == 2, (name, result.output)
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and want in lines[0], (name, lines)
+
+
+def test_recogniser_train_network_sequence_end_to_end(tmp_path: Path, runner: CliRunner) -> None:
+    data, _neg = _toy_data(tmp_path)
+    npz = tmp_path / "toy.npz"
+    save_labelled(npz, data)
+    qd = tmp_path / "qd90"  # the CLI holds out 60 negative classes and validates on 20
+    qd.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(90):
+        xs, ys = rng.integers(0, 255, 5).tolist(), rng.integers(0, 255, 5).tolist()
+        (qd / f"neg {k}.ndjson").write_text(json.dumps({"word": f"n{k}",
+                                                        "drawing": [[xs, ys]]}) + "\n")
+    result = runner.invoke(app, ["recogniser", "train", "--data", str(npz), "--negatives",
+                                 str(qd), "-o", str(tmp_path / "seq"),
+                                 "--network", "sequence", "--grad-clip", "1", "--epochs", "1",
+                                 "--per-class", "3", "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    rec = Recogniser.load(tmp_path / "seq")
+    assert isinstance(rec.net, SequenceNet) and rec.classes == CLASSES
+    doc = json.loads((tmp_path / "seq" / "config.json").read_text())
+    assert doc["format_version"] == 2 and doc["training"]["config"]["network"] == "sequence"
+    out = runner.invoke(app, ["classify", str(npz.with_suffix(".json")), "--recogniser",
+                              str(tmp_path / "seq")])
+    assert out.exit_code == 2  # no such sketch file: one line naming it
+    sketch = tmp_path / "s.json"
+    sketch.write_text(json.dumps({"strokes": polylines_to_stroke3(_square()).tolist()}))
+    out = runner.invoke(app, ["classify", str(sketch), "--recogniser", str(tmp_path / "seq"),
+                              "--json"])
+    assert out.exit_code == 0, out.output
+    assert json.loads(out.stdout.splitlines()[0])["class"] in (*CLASSES, "none")
