@@ -185,7 +185,7 @@ def train(
 @recogniser_app.command("combine")
 def combine(
     members: Annotated[list[Path], typer.Argument(
-        metavar="RECOGNISER_DIR...", help="Two or more recogniser folders trained on the same classes and negative split "
+        help="Two or more recogniser folders trained on the same classes and negative split "
         "(e.g. a CNN and a sequence net).", show_default=False)],
     data: Annotated[list[Path], typer.Option("--data", help="The labelled .npz files the "
                                              "members were trained on (their validation "
