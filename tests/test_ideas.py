@@ -151,11 +151,14 @@ def test_learning_ideas_moves_the_choice_to_what_pays(drawer, monkeypatch):
     assert (idea_probs(held.ideas, f)[:, k] < p[:, k]).all()
     assert idea_probs(held.ideas, f)[0, k] < 0.2
     # a sharper anchor: the policy starts at softmax(k f) and a strong KL holds it there
-    sharp = learn_ideas(drawer, FinetuneConfig(**{**base, "steps": 5}, kl_weight=50.0,
-                                               fit_sharpness=4.0))
+    # (over the whole run: Adam's first steps are lr-sized whatever the gradient, so within
+    # a few steps the anchor can still be swinging back)
+    sharp = learn_ideas(drawer, FinetuneConfig(**base, kl_weight=50.0, fit_sharpness=4.0))
     want = idea_probs(IdeaPolicy.fit_prior(f.shape[1], 4.0), f)[1]
     got = idea_probs(sharp.ideas, f)[1]
     assert np.abs(got - want).max() < 0.06
+    free = learn_ideas(drawer, FinetuneConfig(**base, kl_weight=0.0, fit_sharpness=4.0))
+    assert idea_probs(free.ideas, f)[1, k] > 0.5 > got[k]  # unanchored, the reward takes it
     assert np.abs(got - idea_probs(held.ideas, f)[1]).max() > 0.1  # not the k = 1 prior
 
 

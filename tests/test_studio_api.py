@@ -108,11 +108,15 @@ def test_continue_appends_vinci_rows_reproducibly(client):
 
 @needs_default
 def test_continue_draws_the_asked_class(client):
+    from vinci_cli.model.classes import class_guidance
+
+    own = class_guidance(model_store.load_model("default:sheep"), [0], -1.0)[0]
     sid = new(client)
     r = client.post(f"/api/sessions/{sid}/continue",
                     json={"class": "sheep", "max_rows": 10, "seed": 1})
     assert r.status_code == 200, r.text
-    assert r.json()["class"] == "sheep" and r.json()["source"] == "default:sheep@0.5 w=0.5 seed=1"
+    assert r.json()["class"] == "sheep"
+    assert r.json()["source"] == f"default:sheep@0.5 w={own:g} seed=1"
 
 
 @needs_default
