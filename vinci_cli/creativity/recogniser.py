@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,13 @@ from safetensors.torch import load_file, save
 from torch import nn
 
 from vinci_cli import fileio, limits
-from vinci_cli.creativity.sequence_net import SequenceConfig, SequenceNet, input_sequences
+from vinci_cli.creativity.sequence_net import (
+    SequenceConfig,
+    SequenceNet,
+    check_layers,
+    config_from_json,
+    input_sequences,
+)
 from vinci_cli.errors import InputError, ModelFormatError, ModelNotFoundError
 from vinci_cli.sketch.strokes import as_stroke3, stroke3_to_polylines
 from vinci_cli.sketch.thumbnail import STYLES, RasterSpec, rasterise_channels
@@ -92,12 +98,7 @@ class NetConfig:
     def __post_init__(self) -> None:
         if self.size < 16 or self.size % 16:
             raise InputError(f"size must be a multiple of 16 (>= 16), got {self.size}")
-        if len(self.channels) != 4 or min(self.channels) < 1:
-            raise InputError(f"channels must be 4 positive numbers, got {self.channels}")
-        if self.hidden < 1:
-            raise InputError(f"hidden must be >= 1, got {self.hidden}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise InputError(f"dropout must be in [0, 1), got {self.dropout}")
+        check_layers(self.channels, 4, self.hidden, self.dropout)
         if self.style not in STYLES:
             raise InputError(f"style must be one of {', '.join(STYLES)}, got {self.style!r}")
 
@@ -112,14 +113,7 @@ class NetConfig:
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> NetConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(obj) - known
-        if unknown:
-            raise ValueError(f"unknown network fields {sorted(unknown)}")
-        kw = dict(obj)
-        if "channels" in kw:
-            kw["channels"] = tuple(int(c) for c in kw["channels"])
-        return cls(**kw)
+        return config_from_json(cls, obj, "network")
 
 
 class RecogniserNet(nn.Module):

@@ -40,6 +40,27 @@ STEP_SCALE = 4.0
 simplified drawing, ~10 of 255, becomes ~0.16, near the scale of ``x, y``)."""
 
 
+
+def check_layers(channels: Sequence[int], n: int, hidden: int, dropout: float) -> None:
+    """The layer fields both recogniser networks share, checked alike (typed errors)."""
+    if len(channels) != n or min(channels) < 1:
+        raise InputError(f"channels must be {n} positive numbers, got {channels}")
+    if hidden < 1:
+        raise InputError(f"hidden must be >= 1, got {hidden}")
+    if not 0.0 <= dropout < 1.0:
+        raise InputError(f"dropout must be in [0, 1), got {dropout}")
+
+
+def config_from_json(cls: Any, obj: dict[str, Any], what: str) -> Any:
+    """A network config dataclass from its ``to_json`` dict; unknown fields refused."""
+    unknown = set(obj) - {f.name for f in fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {what} fields {sorted(unknown)}")
+    kw = dict(obj)
+    if "channels" in kw:
+        kw["channels"] = tuple(int(c) for c in kw["channels"])
+    return cls(**kw)
+
 @dataclass(frozen=True)
 class SequenceConfig:
     """The shape of the sequence network and of its input."""
@@ -57,12 +78,7 @@ class SequenceConfig:
     def __post_init__(self) -> None:
         if self.max_len < 2:
             raise InputError(f"max_len must be >= 2, got {self.max_len}")
-        if len(self.channels) != 3 or min(self.channels) < 1:
-            raise InputError(f"channels must be 3 positive numbers, got {self.channels}")
-        if self.hidden < 1:
-            raise InputError(f"hidden must be >= 1, got {self.hidden}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise InputError(f"dropout must be in [0, 1), got {self.dropout}")
+        check_layers(self.channels, 3, self.hidden, self.dropout)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -71,13 +87,7 @@ class SequenceConfig:
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> SequenceConfig:
-        unknown = set(obj) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown sequence network fields {sorted(unknown)}")
-        kw = dict(obj)
-        if "channels" in kw:
-            kw["channels"] = tuple(int(c) for c in kw["channels"])
-        return cls(**kw)
+        return config_from_json(cls, obj, "sequence network")
 
 
 def input_sequence(polylines: Sequence[ArrayLike], config: SequenceConfig
