@@ -40,7 +40,6 @@ STEP_SCALE = 4.0
 simplified drawing, ~10 of 255, becomes ~0.16, near the scale of ``x, y``)."""
 
 
-
 def check_layers(channels: Sequence[int], n: int, hidden: int, dropout: float) -> None:
     """The layer fields both recogniser networks share, checked alike (typed errors)."""
     if len(channels) != n or min(channels) < 1:
@@ -60,6 +59,7 @@ def config_from_json(cls: Any, obj: dict[str, Any], what: str) -> Any:
     if "channels" in kw:
         kw["channels"] = tuple(int(c) for c in kw["channels"])
     return cls(**kw)
+
 
 @dataclass(frozen=True)
 class SequenceConfig:
