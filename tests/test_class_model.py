@@ -319,6 +319,26 @@ def test_a_drawers_own_samples_make_a_labelled_set() -> None:
         drawer_samples(plain, 3, guidance=[], temperature=0.5)
 
 
+def test_samples_of_some_classes_merge_with_a_full_set() -> None:
+    from vinci_cli.errors import InputError
+    from vinci_cli.model.distill import drawer_samples
+    from vinci_cli.sketch.labelled import merge_labelled
+
+    model = _ending(tiny())
+    full = drawer_samples(model, 3, guidance=[0.0, 2.0, 0.0], valid_per_class=2,
+                          temperature=0.5, seed=4, batch=16)
+    some = drawer_samples(model, 3, guidance=[0.0, 2.0, 0.0], valid_per_class=2,
+                          temperature=0.5, seed=4, batch=16, only=[CLASSES[2], CLASSES[1]])
+    assert some.classes == CLASSES  # every class named, so the sets merge
+    assert some.train.labels.tolist() == [1] * 3 + [2] * 3
+    assert all(np.array_equal(x, y)  # a class's samples are the full run's for that class
+               for x, y in zip(some.train.sketches, full.train.sketches[3:], strict=True))
+    merged = merge_labelled([full, some], ["full.npz", "some.npz"])
+    assert np.bincount(merged.train.labels).tolist() == [3, 6, 6]
+    with pytest.raises(InputError, match="--class zebra: not one of the 3 classes"):
+        drawer_samples(model, 3, guidance=[0.0] * 3, only=["zebra"])
+
+
 def test_pretrain_data_takes_teachers_or_a_drawer(runner, tmp_path) -> None:
     from vinci_cli.cli import app
     from vinci_cli.sketch.labelled import load_labelled
@@ -335,7 +355,9 @@ def test_pretrain_data_takes_teachers_or_a_drawer(runner, tmp_path) -> None:
                       (["-o", str(out), "--drawer", spec, "--teachers", str(tmp_path)],
                        "exactly one of"),
                       (["-o", str(out), "--teachers", str(tmp_path), "--guidance", "1"],
-                       "with --drawer only")):
+                       "with --drawer only"),
+                      (["-o", str(out), "--drawer", spec, "--class", "zebra"],
+                       "--class zebra: not one of")):
         res = runner.invoke(app, ["pretrain-data", *args])
         assert res.exit_code == 2 and msg in res.output, res.output
         assert "Traceback" not in res.output

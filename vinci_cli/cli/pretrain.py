@@ -154,6 +154,13 @@ def register(app: typer.Typer) -> None:
         device: Annotated[
             DeviceChoice, typer.Option(help="Where the teachers run.")
         ] = DeviceChoice.auto,
+        only: Annotated[
+            list[str] | None,
+            typer.Option("--class", metavar="NAME",
+                         help="Sample only this class (repeat for more); the set still names "
+                         "every class, so it merges with a full set to weight these classes "
+                         "more."),
+        ] = None,
     ) -> None:
         """Sample teacher decoders (or a class-conditional drawer's own classes) into a
         labelled set for distillation (vinci pretrain --data) or a recogniser."""
@@ -185,12 +192,12 @@ def register(app: typer.Typer) -> None:
                            else class_guidance(model, range(n), DEFAULT_GUIDANCE))
                 data = drawer_samples(model, per_class, guidance=weights,
                                       valid_per_class=valid_per_class, temperature=temperature,
-                                      seed=seed, raw=raw, on_class=on_class)
+                                      seed=seed, raw=raw, only=only, on_class=on_class)
             else:
                 assert teachers is not None
                 data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
                                        temperature=temperature, seed=seed, device=dev,
-                                       raw=raw, on_class=on_class)
+                                       raw=raw, only=only, on_class=on_class)
         save_labelled(out, data)
         console.print(
             f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "

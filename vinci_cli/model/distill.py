@@ -77,6 +77,18 @@ def _draw(model, n: int, temperature: float, seed_of_round: Callable[[int], int]
     return out[:n]
 
 
+def chosen_classes(classes: Sequence[str], only: Sequence[str] | None) -> list[int]:
+    """The indices of ``only`` (all of ``classes`` when ``None``) in ``classes`` order; an
+    unknown name raises :class:`InputError` listing the known ones."""
+    if only is None:
+        return list(range(len(classes)))
+    unknown = [c for c in only if c not in classes]
+    if unknown:
+        raise InputError(f"--class {unknown[0]}: not one of the {len(classes)} classes "
+                         f"({', '.join(classes)})")
+    return [k for k, c in enumerate(classes) if c in only]
+
+
 def teacher_samples(
     directory: str | Path,
     per_class: int,
@@ -88,22 +100,29 @@ def teacher_samples(
     batch: int = 500,
     device: str | torch.device = "cpu",
     raw: bool = False,
+    only: Sequence[str] | None = None,
     on_class: Callable[[int, int, str], None] | None = None,
 ) -> LabelledSet:
     """Sample every teacher of ``directory``: ``per_class`` train, ``valid_per_class``
     validation and ``test_per_class`` test sketches per class (stroke-3, pixels).
 
     ``raw`` keeps the teachers' own scale and points instead of the Quick, Draw! style.
-    ``on_class(done, total, name)`` is called after each class (progress).
+    ``only`` samples just these classes; the set still names every teacher's class, so it
+    merges with a full set of the same folder (``vinci pretrain --data A --data B``) to
+    give those classes more weight, and a class's samples are those a full run with the
+    same seed draws for it. ``on_class(done, total, name)`` is called after each class
+    (progress).
     """
     if per_class < 1 or valid_per_class < 1 or test_per_class < 0:
         raise InputError("--per-class and --valid-per-class must be positive")
     files = teacher_files(directory)
     classes = tuple(class_name(f) for f in files)
+    chosen = chosen_classes(classes, only)
     parts: dict[str, tuple[list[np.ndarray], list[int]]] = {k: ([], []) for k in
                                                            ("train", "valid", "test")}
     counts = {"train": per_class, "valid": valid_per_class, "test": test_per_class}
-    for index, path in enumerate(files):
+    for done, index in enumerate(chosen, start=1):
+        path = files[index]
         model = read_gen_json(path).to(device)
         for k, (name, count) in enumerate(counts.items()):
             if count == 0:
@@ -114,7 +133,7 @@ def teacher_samples(
             parts[name][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[name][1].extend([index] * len(got))
         if on_class is not None:
-            on_class(index + 1, len(files), classes[index])
+            on_class(done, len(chosen), classes[index])
     return LabelledSet(
         classes,
         *(LabelledSplit(sk, np.asarray(lab, dtype=np.int64)) for sk, lab in parts.values()),
@@ -131,6 +150,7 @@ def drawer_samples(
     seed: int = 0,
     batch: int = 500,
     raw: bool = False,
+    only: Sequence[str] | None = None,
     on_class: Callable[[int, int, str], None] | None = None,
 ) -> LabelledSet:
     """A class-conditional drawer's own samples as a labelled set, as
@@ -138,7 +158,8 @@ def drawer_samples(
     validation sketches of every class of ``model``, from a blank page (z from its latent
     bank where it has one), class ``k`` at class guidance ``guidance[k]`` against its
     mean-class model (0: plain; ``classes.class_guidance`` gives a model's own weights).
-    Round ``r`` of split ``j`` of class ``k`` is seeded by ``(seed, 11, k, j, r)``."""
+    Round ``r`` of split ``j`` of class ``k`` is seeded by ``(seed, 11, k, j, r)``;
+    ``only`` samples just these classes, as in :func:`teacher_samples`."""
     if per_class < 1 or valid_per_class < 1:
         raise InputError("--per-class and --valid-per-class must be positive")
     classes = model.config.classes
@@ -147,10 +168,12 @@ def drawer_samples(
                          "class-conditional model, such as default)")
     if len(guidance) != len(classes):
         raise InputError(f"--guidance: {len(guidance)} weights for {len(classes)} classes")
-    guide = bind_mean_class(model) if any(guidance) else None
+    chosen = chosen_classes(classes, only)
+    guide = bind_mean_class(model) if any(guidance[k] for k in chosen) else None
     parts: dict[str, tuple[list[np.ndarray], list[int]]] = {"train": ([], []),
                                                            "valid": ([], [])}
-    for k, name in enumerate(classes):
+    for done, k in enumerate(chosen, start=1):
+        name = classes[k]
         one = bind_class(model, k)
         for j, (split, count) in enumerate((("train", per_class), ("valid", valid_per_class))):
             got = _draw(one, count, temperature,
@@ -159,7 +182,7 @@ def drawer_samples(
             parts[split][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[split][1].extend([k] * len(got))
         if on_class is not None:
-            on_class(k + 1, len(classes), name)
+            on_class(done, len(chosen), name)
     return LabelledSet(
         tuple(classes),
         *(LabelledSplit(sk, np.asarray(lab, dtype=np.int64)) for sk, lab in parts.values()),
