@@ -87,20 +87,30 @@ def main() -> None:
     ap.add_argument("--into", type=Path, default=None, metavar="MODEL_DIR",
                     help="with --choose-guidance: also put the weights into this model "
                     "folder's config.json metadata (class_guidance)")
+    ap.add_argument("--classes", nargs="+", default=None, metavar="NAME",
+                    help="judge only these classes (default: all 24); not with "
+                    "--choose-guidance")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     recogniser = load_recogniser(args.recogniser)
-    classes = load_model("default").config.classes
+    every = load_model("default").config.classes
+    unknown = sorted(set(args.classes or ()) - set(every))
+    if unknown or (args.classes and args.choose_guidance is not None):
+        ap.error(f"--classes: unknown {unknown}" if unknown
+                 else "--classes cannot be used with --choose-guidance")
+    # a class keeps its index in the 24, so its samples are those of a full run
+    judged = [k for k, c in enumerate(every) if args.classes is None or c in args.classes]
+    classes = tuple(every[k] for k in judged)
     # (name, one model per class, the seed stream of drawer_result.py, guide, guidance per
     # class, the one weight of a numeric --guidance of the first drawer else None)
     subjects = []
     for spec in args.drawer:
         drawer = load_model(spec)
-        per_class = [bind_class(drawer, k) for k in range(len(classes))]
+        per_class = [bind_class(drawer, k) for k in judged]
         for text in args.guidance:
             own = text == "own"
-            w = (class_guidance(drawer, range(len(classes)), DEFAULT_GUIDANCE) if own
+            w = (class_guidance(drawer, judged, DEFAULT_GUIDANCE) if own
                  else [float(text)] * len(classes))
             name = (f"{spec} own guidance" if own else spec if not any(w)
                     else f"{spec} guidance {w[0]:g}")
@@ -115,8 +125,8 @@ def main() -> None:
             means, total = [], np.zeros(len(classes), dtype=int)
             for seed in args.sample_seeds:
                 hits = []
-                for k, (cls, model) in enumerate(zip(classes, models, strict=True)):
-                    sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w[k],
+                for i, (k, cls, model) in enumerate(zip(judged, classes, models, strict=True)):
+                    sk = sample(model, args.samples, temperature=tau, guide=guide, guidance=w[i],
                                 generator=torch_generator(derive_seed(seed, stream, k)))
                     hits.append(sum(v.label == cls and v.recognized
                                     for v in recogniser.classify(sk)))
