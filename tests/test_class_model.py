@@ -281,6 +281,24 @@ def test_a_teacher_that_never_ends_is_one_clear_error() -> None:
     with pytest.raises(InputError, match=r"endless: too few finished samples at "
                                          r"--temperature 0.25 \(0 of \d+ drawn"):
         _draw(model, 4, 0.25, lambda r: r, batch=8)
+    kept = _draw(model, 4, 0.25, lambda r: r, batch=8, keep_unfinished=True)
+    assert [len(s) for s in kept] == [6] * 4  # cut off at max_seq_len, not drawn again
+
+
+def test_keeping_unfinished_samples_keeps_the_finished_ones_in_their_place() -> None:
+    from vinci_cli.model.distill import _draw
+
+    model = SketchRNN(SketchRNNConfig(dec_rnn_size=8, num_mixture=2, max_seq_len=6,
+                                      conditional=False))
+    with torch.no_grad():  # about half the samples end within 6 rows
+        model.decoder.output.bias[2] = -1.5
+    kept = _draw(model, 32, 1.0, lambda r: 100 + r, batch=32, keep_unfinished=True)
+    finished = _draw(model, 32, 1.0, lambda r: 100 + r, batch=32)
+    cut = [len(s) == 6 for s in kept]
+    assert 0 < sum(cut) < 32  # both kinds in one round
+    # the first round's finished samples are the same draws, in the same order
+    first = [s for s, c in zip(kept, cut, strict=True) if not c]
+    assert all(np.array_equal(a, b) for a, b in zip(first, finished, strict=False))
 
 
 def _ending(model: SketchRNN) -> SketchRNN:
@@ -351,6 +369,12 @@ def test_pretrain_data_takes_teachers_or_a_drawer(runner, tmp_path) -> None:
                               "2", "--valid-per-class", "1", "--temperature", "0.5"])
     assert res.exit_code == 0, res.output
     assert load_labelled(out).classes == CLASSES
+    kept = tmp_path / "kept.npz"
+    res = runner.invoke(app, ["pretrain-data", "--drawer", spec, "-o", str(kept), "--per-class",
+                              "2", "--valid-per-class", "1", "--temperature", "0.5",
+                              "--keep-unfinished"])
+    assert res.exit_code == 0, res.output
+    assert len(load_labelled(kept).train.sketches) == 6
     for args, msg in ((["-o", str(out)], "exactly one of --teachers DIR and --drawer"),
                       (["-o", str(out), "--drawer", spec, "--teachers", str(tmp_path)],
                        "exactly one of"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -561,6 +562,33 @@ def test_init_trains_a_model_further_in_its_own_units(tmp_path) -> None:
                      init=start, init_source="base")
 
 
+def test_freeze_encoder_trains_the_decoder_only_and_resumes_exactly(tmp_path,
+                                                                    tiny_splits) -> None:
+    a, b, _ = _labelled_files(tmp_path)
+    P.pretrain(tmp_path / "base", str(a), _cfg(steps=3), TINY)
+    start = SketchRNN.load(tmp_path / "base")
+    frozen = _cfg(steps=4, freeze_encoder=True)
+    P.Pretrainer(tmp_path / "dec", [str(a), str(b)], frozen, SketchRNNConfig(),
+                 torch.device("cpu"), init=start, init_source="base").run()
+    after = SketchRNN.load(tmp_path / "dec").state_dict()
+    before = start.state_dict()
+    enc = [k for k in after if k.startswith("encoder.")]
+    assert enc and all(torch.equal(after[k], before[k]) for k in enc)
+    assert not all(torch.equal(after[k], before[k]) for k in after if k.startswith("decoder."))
+    assert P.load_settings(tmp_path / "dec")[1].freeze_encoder
+    # resumed, the encoder stays frozen and the run is the uninterrupted one
+    P.Pretrainer(tmp_path / "straight", [str(a), str(b)], _cfg(steps=6, freeze_encoder=True),
+                 SketchRNNConfig(), torch.device("cpu"), init=start, init_source="x").run()
+    P.resume_pretrain(tmp_path / "dec", steps=6)
+    ws, wd = _weights(tmp_path / "straight"), _weights(tmp_path / "dec")
+    assert all(torch.equal(ws[k], wd[k]) for k in ws)
+    assert all(torch.equal(wd[f"model.{k}"], before[k]) for k in enc)
+    unconditional = replace(TINY, conditional=False)
+    with pytest.raises(InputError, match="--freeze-encoder: the model has no encoder"):
+        P.pretrain(tmp_path / "u", "shapes", _cfg(steps=1, freeze_encoder=True), unconditional,
+                   splits=tiny_splits)
+
+
 def test_init_adds_class_heads_that_start_at_zero(tmp_path) -> None:
     a, _, _ = _labelled_files(tmp_path)
     P.pretrain(tmp_path / "base", str(a), _cfg(steps=2), TINY)
@@ -603,6 +631,12 @@ def test_cli_init_and_repeated_data(runner, tmp_path) -> None:
     assert result.exit_code == 0, result.stderr
     settings = (tmp_path / "more" / P.SETTINGS_FILE).read_text()
     assert str(b) in settings and '"init"' in settings
+    assert not P.load_settings(tmp_path / "more")[1].freeze_encoder
+    frozen = runner.invoke(app, ["pretrain", "--data", str(a), "--init", str(tmp_path / "base"),
+                                 "--freeze-encoder", "--batch-size", "10", "--steps", "1",
+                                 "-o", str(tmp_path / "frozen")])
+    assert frozen.exit_code == 0, frozen.stderr
+    assert P.load_settings(tmp_path / "frozen")[1].freeze_encoder
     meta = SketchRNN.load(tmp_path / "more")
     assert meta.config.dec_rnn_size == TINY.dec_rnn_size
     line = _one_line_error(runner.invoke(app, [

@@ -161,6 +161,12 @@ def register(app: typer.Typer) -> None:
                          "every class, so it merges with a full set to weight these classes "
                          "more."),
         ] = None,
+        keep_unfinished: Annotated[
+            bool, typer.Option("--keep-unfinished",
+                               help="Keep samples cut off at the model's max_seq_len rows "
+                               "(default: draw them again, so every sample ended itself; "
+                               "docs/pretrain.md).")
+        ] = False,
     ) -> None:
         """Sample teacher decoders (or a class-conditional drawer's own classes) into a
         labelled set for distillation (vinci pretrain --data) or a recogniser."""
@@ -192,12 +198,14 @@ def register(app: typer.Typer) -> None:
                            else class_guidance(model, range(n), DEFAULT_GUIDANCE))
                 data = drawer_samples(model, per_class, guidance=weights,
                                       valid_per_class=valid_per_class, temperature=temperature,
-                                      seed=seed, raw=raw, only=only, on_class=on_class)
+                                      seed=seed, raw=raw, only=only,
+                                      keep_unfinished=keep_unfinished, on_class=on_class)
             else:
                 assert teachers is not None
                 data = teacher_samples(teachers, per_class, valid_per_class=valid_per_class,
                                        temperature=temperature, seed=seed, device=dev,
-                                       raw=raw, only=only, on_class=on_class)
+                                       raw=raw, only=only, keep_unfinished=keep_unfinished,
+                                       on_class=on_class)
         save_labelled(out, data)
         console.print(
             f"{len(data.train.sketches)} training / {len(data.valid.sketches)} validation "
@@ -355,6 +363,11 @@ def register(app: typer.Typer) -> None:
         float16: Annotated[
             bool, typer.Option("--float16", help="Store the model weights at half precision.")
         ] = False,
+        freeze_encoder: Annotated[
+            bool, typer.Option("--freeze-encoder",
+                               help="Train the decoder only: the encoder, and every latent "
+                               "code it gives, stays as --init left it.")
+        ] = False,
         precision: Annotated[
             str | None,
             typer.Option(metavar="fp32|bf16",
@@ -387,6 +400,8 @@ def register(app: typer.Typer) -> None:
                 model_over[field] = value
         if float16:
             train_over["float16"] = True
+        if freeze_encoder:
+            train_over["freeze_encoder"] = True
         if epochs is not None and steps is not None:
             raise InputError("give --epochs or --steps, not both")
         dev = resolve_device(device.value)

@@ -6,7 +6,11 @@ is one class (a sketch-rnn-js ``.gen.json`` decoder, the class named after the f
 samples at temperature τ = 1 are draws from the teacher's own distribution (sketch-rnn-js
 sampling, :func:`vinci_cli.model.sampling.sample`), so a student that fits them fits the
 teacher, and sampling the student at τ < 1 behaves as the teacher at the same τ. Samples
-that reach the teacher's ``max_seq_len`` without an end token are unfinished and redrawn.
+that reach the teacher's ``max_seq_len`` without an end token are unfinished and redrawn,
+unless ``keep_unfinished``: then they end where the teacher's row budget ends them, as
+sketch-rnn-js's own drawing loop does. Redrawing conditions the data on the teacher
+finishing in time, which for a class it often does not finish (at τ 0.4 the lantern
+teacher reaches its 140 rows in 69 % of its samples) leaves out most of what it draws.
 
 The samples are stored as Quick, Draw!'s simplified files hold human drawings
 (:func:`vinci_cli.sketch.strokes.quickdraw_style`: longer side 255 px, integer points, RDP
@@ -56,8 +60,10 @@ def teacher_files(directory: str | Path) -> list[Path]:
 
 
 def _draw(model, n: int, temperature: float, seed_of_round: Callable[[int], int], batch: int,
-          guide: SketchRNN | None = None, guidance: float = 0.0) -> list[np.ndarray]:
-    """``n`` finished samples (each ended before ``max_seq_len``); round ``r`` of ``batch``
+          guide: SketchRNN | None = None, guidance: float = 0.0,
+          keep_unfinished: bool = False) -> list[np.ndarray]:
+    """``n`` finished samples (each ended before ``max_seq_len``), or with
+    ``keep_unfinished`` also those cut off at ``max_seq_len`` rows; round ``r`` of ``batch``
     draws is seeded by ``seed_of_round(r)``."""
     out: list[np.ndarray] = []
     limit = model.config.max_seq_len
@@ -66,7 +72,7 @@ def _draw(model, n: int, temperature: float, seed_of_round: Callable[[int], int]
         gen = torch_generator(seed_of_round(round_))
         got = sample(model, batch, temperature=temperature, max_len=limit, generator=gen,
                      guide=guide if guidance else None, guidance=guidance)
-        out += [s for s in got if 1 < len(s) < limit]
+        out += [s for s in got if 1 < len(s) and (keep_unfinished or len(s) < limit)]
         round_ += 1
         if round_ > 50 + 4 * n // batch:
             name = model.metadata.get("name") or model.metadata.get("class")
@@ -101,6 +107,7 @@ def teacher_samples(
     device: str | torch.device = "cpu",
     raw: bool = False,
     only: Sequence[str] | None = None,
+    keep_unfinished: bool = False,
     on_class: Callable[[int, int, str], None] | None = None,
 ) -> LabelledSet:
     """Sample every teacher of ``directory``: ``per_class`` train, ``valid_per_class``
@@ -110,8 +117,9 @@ def teacher_samples(
     ``only`` samples just these classes; the set still names every teacher's class, so it
     merges with a full set of the same folder (``vinci pretrain --data A --data B``) to
     give those classes more weight, and a class's samples are those a full run with the
-    same seed draws for it. ``on_class(done, total, name)`` is called after each class
-    (progress).
+    same seed draws for it. ``keep_unfinished`` keeps the samples cut off at the teacher's
+    ``max_seq_len`` instead of drawing again (module docstring). ``on_class(done, total,
+    name)`` is called after each class (progress).
     """
     if per_class < 1 or valid_per_class < 1 or test_per_class < 0:
         raise InputError("--per-class and --valid-per-class must be positive")
@@ -129,7 +137,7 @@ def teacher_samples(
                 continue
             base = derive_seed(seed, 11, index, k)
             got = _draw(model, count, temperature, lambda r, base=base: derive_seed(base, r),
-                        min(batch, max(count, 50)))
+                        min(batch, max(count, 50)), keep_unfinished=keep_unfinished)
             parts[name][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[name][1].extend([index] * len(got))
         if on_class is not None:
@@ -151,6 +159,7 @@ def drawer_samples(
     batch: int = 500,
     raw: bool = False,
     only: Sequence[str] | None = None,
+    keep_unfinished: bool = False,
     on_class: Callable[[int, int, str], None] | None = None,
 ) -> LabelledSet:
     """A class-conditional drawer's own samples as a labelled set, as
@@ -159,7 +168,7 @@ def drawer_samples(
     bank where it has one), class ``k`` at class guidance ``guidance[k]`` against its
     mean-class model (0: plain; ``classes.class_guidance`` gives a model's own weights).
     Round ``r`` of split ``j`` of class ``k`` is seeded by ``(seed, 11, k, j, r)``;
-    ``only`` samples just these classes, as in :func:`teacher_samples`."""
+    ``only`` and ``keep_unfinished`` as in :func:`teacher_samples`."""
     if per_class < 1 or valid_per_class < 1:
         raise InputError("--per-class and --valid-per-class must be positive")
     classes = model.config.classes
@@ -178,7 +187,8 @@ def drawer_samples(
         for j, (split, count) in enumerate((("train", per_class), ("valid", valid_per_class))):
             got = _draw(one, count, temperature,
                         lambda r, k=k, j=j: derive_seed(seed, 11, k, j, r), batch,
-                        guide=guide, guidance=float(guidance[k]))
+                        guide=guide, guidance=float(guidance[k]),
+                        keep_unfinished=keep_unfinished)
             parts[split][0].extend(got if raw else [quickdraw_style(s) for s in got])
             parts[split][1].extend([k] * len(got))
         if on_class is not None:

@@ -321,6 +321,11 @@ class Pretrainer:
             if unexpected or any(not k.startswith("decoder.class_head.") for k in missing):
                 raise InputError(f"--init {init_source}: its weights do not fit the model "
                                  f"({', '.join(unexpected or missing)})")
+        if cfg.freeze_encoder:
+            if self.model.encoder is None:
+                raise InputError("--freeze-encoder: the model has no encoder (--unconditional)")
+            # No gradient reaches them, so Adam leaves them (and keeps no state for them).
+            self.model.encoder.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate)
         self.step = 0
         self.rows: list[dict[str, Any]] = []

@@ -71,6 +71,11 @@ class PretrainConfig:
     and Adam in fp32. Not in the paper; fp32 by default so that every earlier run repeats.
     On CPUs with AVX512-BF16 (this machine) a drawer's step is 1.8× as fast
     (docs/benchmarks.md); validation and the saved model are fp32 either way."""
+    freeze_encoder: bool = False
+    """Train the decoder only (with ``--init``): the encoder's weights, and so every latent
+    code it gives (the environment's observation, a latent bank), stay as they were. Not in
+    the paper, which trains the VAE whole; for a decoder fine-tune that must not move the
+    latent space agents were trained on."""
 
     def __post_init__(self) -> None:
         positive_ints = ("batch_size", "epochs", "log_every", "length_pool")
