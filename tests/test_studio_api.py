@@ -95,8 +95,11 @@ def test_continue_appends_vinci_rows_reproducibly(client):
     d = client.get(f"/api/sessions/{sid}").json()
     assert d["by"] == ["person"] * 4 + ["vinci"] * len(got["strokes"])
     # guided at the default's own weight for the class it drew (as vinci draw)
+    from vinci_cli.model.classes import class_guidance
+
     w = got["guidance"]
-    assert w > 0 or got["class"] in ("hedgehog", "roller_coaster")
+    default = model_store.load_model("default")
+    assert w == class_guidance(default, [default.config.classes.index(got["class"])], -1.0)[0]
     guided = f" w={w:g}" if w else ""
     assert d["source"][-1] == f"default:{got['class']}@0.5{guided} seed=3" and got["seed"] == 3
     # same drawing, same seed → same rows
