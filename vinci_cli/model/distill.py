@@ -10,7 +10,7 @@ that reach the teacher's ``max_seq_len`` without an end token are unfinished and
 unless ``keep_unfinished``: then they end where the teacher's row budget ends them, as
 sketch-rnn-js's own drawing loop does. Redrawing conditions the data on the teacher
 finishing in time, which for a class it often does not finish (at τ 0.4 the lantern
-teacher reaches its 140 rows in 69 % of its samples) leaves out most of what it draws.
+teacher reaches its 140 rows in 67 % of its samples) leaves out most of what it draws.
 
 The samples are stored as Quick, Draw!'s simplified files hold human drawings
 (:func:`vinci_cli.sketch.strokes.quickdraw_style`: longer side 255 px, integer points, RDP
