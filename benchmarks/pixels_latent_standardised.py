@@ -13,8 +13,9 @@ process has seen, clipped to ±10, as SB3's ``VecNormalize`` does (shared by the
 and the evaluation environments: an approximation, fine for a yes/no answer). This is not a
 Vinci option: the script wraps ``SketchEnv._observation`` in this process only. Each seed
 prints ``vinci train``'s summary line; the bar is final and greedy evaluation ≥ 0.9.
-Measured 2026-12-24: bank 1 of 3 (stopped), running 3 of 5 — neither fixes it, while
-``[env] encoder = "none"`` reaches 5 of 5.
+Measured 2026-12-24: bank 1 of 3 (stopped; with the bank of fresh τ 0.4 drawings of seed 31,
+the default's before stage 3), running 3 of 5 — neither fixes it, while ``[env] encoder =
+"none"`` reaches 5 of 5.
 """
 
 from __future__ import annotations
@@ -24,18 +25,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.numpy import load_file
 
 import vinci_cli.rl.env as env_module
 from vinci_cli.cli import app
-
-BANK = Path(env_module.__file__).parents[1] / "model" / "assets" / "default" / "latents.safetensors"
+from vinci_cli.model.store import load_model
 
 
 def standardiser(stats: str):
     """A function mapping a latent (float32) to its standardised value."""
     if stats == "bank":
-        codes = next(v for v in load_file(BANK).values() if v.ndim == 2).astype(np.float64)
+        codes = load_model("default").latents.codes.astype(np.float64)
         mean, std = codes.mean(0), codes.std(0) + 1e-6
         return lambda z: (z - mean) / std
     state = {"n": 0, "mean": 0.0, "m2": 0.0}
